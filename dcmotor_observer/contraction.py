@@ -1,0 +1,293 @@
+"""Contraction analysis of a square matrix M (the error matrix A - GC of eq. (3)).
+
+The error norm never grows, ||exp(M t)|| <= exp(mu t) with mu < 0, when the
+logarithmic norm ("damping coefficient", Definition 1) is negative:
+
+* spectral norm, eq. (10): mu2(M) = lambda_max(Q), Q = (M + M^T) / 2  (18);
+* Proposition 2, conditions (12)-(14) on M itself, with the bound alpha (16);
+* the Gershgorin bound on lambda_max(Q): max_i q_ii + sum_{j != i} |q_ij|;
+* a weighted norm ||W e||, W = diag(w) > 0 (a choice of units), and a
+  P-norm ||e||_P = sqrt(e^T P e), P = R^T R: the log norm of R M R^-1. In the
+  plain norm they bound the error by cond(R) = sqrt(cond(P)) times the
+  initial error (the "peak bound").
+
+A :class:`Certificate` holds the verdict, the certified rate, the bounds and
+the reason in words. It says "contracting" only when the log norm in its
+norm is negative; in the spectral norm that implies sup_t ||exp(Mt)||_2 = 1.
+"""
+
+from dataclasses import asdict, dataclass, field
+import math
+from typing import List, Optional, Sequence, Tuple
+
+import numpy as np
+from scipy.linalg import expm, matrix_balance, solve_continuous_lyapunov
+from scipy.optimize import minimize_scalar
+
+NORMS = ('spectral', 'weighted', 'lyapunov')
+
+
+def _square(M) -> np.ndarray:
+    M = np.asarray(M, dtype=float)
+    if M.ndim != 2 or M.shape[0] != M.shape[1] or M.shape[0] == 0:
+        raise ValueError(f'matrix: shape {M.shape} is not a non-empty square matrix')
+    if not np.all(np.isfinite(M)):
+        raise ValueError(f'matrix: has non-finite entries: {M.tolist()}')
+    return M
+
+
+def symmetric_part(M) -> np.ndarray:
+    """Return Q = (M + M^T) / 2, eq. (18)."""
+    M = _square(M)
+    return 0.5 * (M + M.T)
+
+
+def log_norm(M) -> float:
+    """Return the spectral-norm log norm mu2(M) = lambda_max((M + M^T)/2), eq. (10)."""
+    return float(np.linalg.eigvalsh(symmetric_part(M))[-1])
+
+
+def gershgorin_bound(M) -> float:
+    """Return max_i (q_ii + sum_{j!=i} |q_ij|) of Q = (M + M^T)/2: a bound on mu2(M)."""
+    Q = symmetric_part(M)
+    off = np.abs(Q).sum(axis=1) - np.abs(np.diag(Q))
+    return float(np.max(np.diag(Q) + off))
+
+
+def proposition2(M) -> Tuple[bool, float, List[str]]:
+    """Check Proposition 2's conditions (12)-(14) on M; return (holds, alpha (16), failures).
+
+    (12) a_ii < 0; (13) |a_ii| > sum_{j!=i} |a_ij| (rows); (14) |a_ii| >
+    sum_{j!=i} |a_ji| (columns). alpha = max_i (a_ii + sum_{j!=i} |(a_ij + a_ji)/2|).
+    """
+    M = _square(M)
+    A = np.abs(M)
+    diag = np.diag(M)
+    rows = A.sum(axis=1) - np.abs(diag)
+    cols = A.sum(axis=0) - np.abs(diag)
+    failures = []
+    for i in range(M.shape[0]):
+        k = i + 1
+        if not diag[i] < 0:
+            failures.append(f'(12) a_{k}{k} = {diag[i]:.6g} is not < 0')
+        if not abs(diag[i]) > rows[i]:
+            failures.append(f'(13) |a_{k}{k}| = {abs(diag[i]):.6g} <= row sum {rows[i]:.6g}')
+        if not abs(diag[i]) > cols[i]:
+            failures.append(f'(14) |a_{k}{k}| = {abs(diag[i]):.6g} <= column sum {cols[i]:.6g}')
+    return not failures, gershgorin_bound(M), failures
+
+
+def spectral_abscissa(M) -> float:
+    """Return max_i Re lambda_i(M), the asymptotic rate (gamma of eq. (5))."""
+    return float(np.max(np.linalg.eigvals(_square(M)).real))
+
+
+def _norms(M, times) -> np.ndarray:
+    E = expm(np.asarray(times)[:, None, None] * M[None, :, :])
+    return np.linalg.norm(E, ord=2, axis=(1, 2))
+
+
+def peak_factor(M) -> Tuple[float, float]:
+    """Return (sup_{t>=0} ||exp(M t)||_2, argmax t): the worst growth of any initial error.
+
+    It is 1 (at t = 0) when mu2(M) <= 0, infinite when M has an eigenvalue with
+    positive real part. Otherwise the norm is sampled on a log-spaced grid out
+    to 40 / |spectral abscissa| and the largest sample is refined.
+    """
+    M = _square(M)
+    if log_norm(M) <= 0:
+        return 1.0, 0.0
+    alpha = spectral_abscissa(M)
+    if alpha >= 0:
+        return math.inf, math.inf
+    scale = max(np.linalg.norm(M, 2), 1e-300)
+    horizon = 40.0 / -alpha
+    times = np.concatenate([[0.0], np.geomspace(1e-4 / scale, horizon, 600)])
+    norms = _norms(M, times)
+    k = int(np.argmax(norms))
+    lo, hi = times[max(k - 1, 0)], times[min(k + 1, len(times) - 1)]
+    res = minimize_scalar(lambda t: -_norms(M, [t])[0], bounds=(lo, hi), method='bounded',
+                          options={'xatol': 1e-10 * max(hi, 1e-12)})
+    if -res.fun > norms[k]:
+        return float(-res.fun), float(res.x)
+    return float(norms[k]), float(times[k])
+
+
+def transformed(M, T) -> np.ndarray:
+    """Return T M T^-1: M in the coordinates of the norm ||T e||."""
+    T = np.asarray(T, dtype=float)
+    return T @ _square(M) @ np.linalg.inv(T)
+
+
+def balancing_weights(M) -> np.ndarray:
+    """Return diagonal weights w (powers of 2) that balance M: automatic units.
+
+    diag(w) M diag(w)^-1 has rows and columns of comparable norm
+    (scipy.linalg.matrix_balance). For an error in (rad, A, rad/s, rad/s^2)
+    this is the choice of units in which the error dynamics are least
+    non-normal (NOTES.md, "Units and weighted norms").
+    """
+    _, (scale, _) = matrix_balance(_square(M), permute=False, separate=True)
+    return 1.0 / np.asarray(scale, dtype=float)
+
+
+def lyapunov_metric(M, max_peak: float = 10.0, weights: Optional[Sequence[float]] = None,
+                    candidates: int = 48) -> Optional[np.ndarray]:
+    """Return T = R W whose norm ||T e|| certifies the fastest rate for M.
+
+    W = diag(weights) fixes the units (default: :func:`balancing_weights`).
+    In those units, among P = R^T R solving (Mw + s I)^T P + P (Mw + s I) = -I
+    for shifts s in (0, -spectral abscissa), Mw = W M W^-1, and P = I, pick the
+    one with the most negative log norm whose peak bound cond(R) =
+    sqrt(cond(P)) <= max_peak. Every candidate's log norm is computed
+    exactly, so the choice is heuristic but the certificate is not.
+    Returns None when M is not Hurwitz.
+    """
+    M = _square(M)
+    n = M.shape[0]
+    w = balancing_weights(M) if weights is None else np.asarray(weights, dtype=float)
+    W = np.diag(w)
+    Mw = transformed(M, W)
+    alpha = spectral_abscissa(M)
+    best_R, best_mu = np.eye(n), log_norm(Mw)
+    if alpha >= 0:
+        return None if best_mu >= 0 else W
+    for frac in 1.0 - np.geomspace(1.0, 1e-3, candidates):
+        Ms = Mw - frac * alpha * np.eye(n)  # Mw + s I with s = -frac * alpha > 0
+        try:
+            P = solve_continuous_lyapunov(Ms.T, -np.eye(n))
+            P = 0.5 * (P + P.T)
+            ev = np.linalg.eigvalsh(P)
+            if ev[0] <= 0 or math.sqrt(ev[-1] / ev[0]) > max_peak:
+                continue
+            R = np.linalg.cholesky(P / ev[0]).T
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        mu = log_norm(transformed(Mw, R))
+        if mu < best_mu:
+            best_R, best_mu = R, mu
+    return best_R @ W
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """The verdict of a contraction check of M in one norm.
+
+    log_norm is mu of M in the chosen norm ||T e|| (T = I: spectral; diagonal:
+    weighted; Cholesky factor of P: lyapunov); rate = -log_norm [1/s];
+    peak_bound bounds ||e(t)|| / ||e(0)|| in the plain norm (cond(T) when
+    contracting); peak_factor is the exact sup_t ||exp(Mt)||_2.
+    """
+
+    matrix: List[List[float]]
+    norm: str
+    transform: List[List[float]]
+    log_norm: float
+    log_norm_spectral: float
+    gershgorin_bound: float
+    proposition2: bool
+    proposition2_alpha: float
+    proposition2_failures: List[str]
+    eigenvalues: List[List[float]]
+    spectral_abscissa: float
+    peak_factor: float
+    peak_time: float
+    peak_bound: float
+    peak_bound_weighted: float
+    contracting: bool
+    rate: float
+    reason: str
+    dt: Optional[float] = None
+    discrete_norm: Optional[float] = None
+    discrete_bound: Optional[float] = None
+    conditions: List[str] = field(default_factory=list)
+
+    def to_dict(self) -> dict:
+        """Return a JSON-ready dict (inf as the string 'inf')."""
+        def clean(v):
+            if isinstance(v, float) and not math.isfinite(v):
+                return str(v)
+            if isinstance(v, list):
+                return [clean(x) for x in v]
+            return v
+        return {k: clean(v) for k, v in asdict(self).items()}
+
+
+def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None,
+            max_peak: float = 10.0, dt: Optional[float] = None,
+            transform: Optional[np.ndarray] = None, tol: float = 1e-12) -> Certificate:
+    """Certify (or refuse) that exp(M t) contracts in the chosen norm.
+
+    norm: 'spectral' (eq. (10)), 'weighted' (||diag(weights) e||) or 'lyapunov'
+    (a P-norm found by :func:`lyapunov_metric`, peak bound <= max_peak).
+    ``transform`` overrides the norm with ||transform e||. dt [s] adds the
+    discrete map's ||exp(M dt)|| and its bound exp(mu dt) in the same norm.
+    Contracting means mu < -tol * max(1, ||M||).
+    """
+    M = _square(M)
+    n = M.shape[0]
+    if norm not in NORMS:
+        raise ValueError(f'observer.certificate_norm: {norm!r} is not one of {", ".join(NORMS)}')
+    if transform is not None:
+        T = np.asarray(transform, dtype=float)
+    elif norm == 'weighted':
+        w = np.asarray(weights if weights is not None else np.ones(n), dtype=float)
+        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+            raise ValueError(
+                f'observer.norm_weights: {np.asarray(weights).tolist()} must be {n} '
+                'finite numbers > 0')
+        T = np.diag(w)
+    elif norm == 'lyapunov':
+        T = lyapunov_metric(M, max_peak=max_peak, weights=weights)
+        if T is None:
+            T = np.eye(n)
+    else:
+        T = np.eye(n)
+    MT = transformed(M, T)
+    mu = log_norm(MT)
+    mu2 = log_norm(M)
+    prop, alpha, failures = proposition2(M)
+    eig = np.linalg.eigvals(M)
+    eig = eig[np.lexsort((eig.imag, eig.real))]
+    abscissa = float(np.max(eig.real))
+    peak, t_peak = peak_factor(M)
+    condT = float(np.linalg.cond(T))
+    # the units part W of T = R W is its row-norm-free diagonal scaling
+    if norm == 'lyapunov' and transform is None:
+        w = balancing_weights(M) if weights is None else np.asarray(weights, dtype=float)
+        condR = float(np.linalg.cond(T @ np.diag(1.0 / w)))
+    else:
+        condR = 1.0 if norm != 'lyapunov' else condT
+    threshold = tol * max(1.0, float(np.linalg.norm(M, 2)))
+    contracting = mu < -threshold
+    where = {'spectral': 'the spectral norm', 'weighted': 'the weighted norm ||W e||',
+             'lyapunov': 'the P-norm ||e||_P'}[norm if transform is None else 'lyapunov']
+    if contracting:
+        reason = (f'contracting in {where}: log norm {mu:.6g} 1/s < 0, so the error norm '
+                  f'shrinks at least as exp({mu:.6g} t)')
+        if condR > 1 + 1e-9:
+            reason += (f'; relative to the weighted norm ||W e|| it never exceeds {condR:.4g} x '
+                       'its initial value')
+        if condT > 1 + 1e-9:
+            reason += f'; in the plain norm never {condT:.4g} x'
+    elif abscissa >= 0:
+        reason = (f'not contracting: an eigenvalue has real part {abscissa:.6g} >= 0, the '
+                  'error does not decay')
+    else:
+        reason = (f'not contracting in {where}: log norm {mu:.6g} 1/s >= 0 although the '
+                  f'eigenvalues decay (abscissa {abscissa:.6g}); the error can grow to '
+                  f'{peak:.4g} x its initial value before it decays (peaking)')
+    d_norm = d_bound = None
+    if dt is not None:
+        Phi = transformed(expm(M * dt), T)
+        d_norm = float(np.linalg.norm(Phi, 2))
+        d_bound = float(math.exp(mu * dt))
+    return Certificate(
+        matrix=M.tolist(), norm=norm if transform is None else 'lyapunov',
+        transform=T.tolist(), log_norm=mu, log_norm_spectral=mu2,
+        gershgorin_bound=gershgorin_bound(MT), proposition2=prop, proposition2_alpha=alpha,
+        proposition2_failures=failures, eigenvalues=[[float(e.real), float(e.imag)] for e in eig],
+        spectral_abscissa=abscissa, peak_factor=peak, peak_time=t_peak,
+        peak_bound=condT if contracting else math.inf,
+        peak_bound_weighted=condR if contracting else math.inf, contracting=bool(contracting),
+        rate=-mu, reason=reason, dt=dt, discrete_norm=d_norm, discrete_bound=d_bound)

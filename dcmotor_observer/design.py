@@ -1,0 +1,146 @@
+"""An observer design: a motor model, its gains, optional load state, and its certificate.
+
+:class:`ObserverDesign` is what a config file describes and what the nodes,
+the CLI and the replay tool all build: the output-injection system (with the
+load augmented when asked), the gain matrix G assembled from the paper's
+structure, the error matrix A - GC (eq. (3)) and its contraction certificate.
+
+Gain assembly: G = G_paper(free gains) (eq. (26) / (31) / (41)), plus
+``velocity_gain`` added to the velocity row on the first output (the paper's
+structure when 0), plus, with load estimation, a last row
+[load_gain, 0, ...] for the load state tau = M_Z / J. ``gain_matrix`` given
+explicitly replaces all of that.
+"""
+
+from dataclasses import dataclass
+from typing import List, Optional, Sequence
+
+import numpy as np
+
+from .contraction import Certificate, certify, log_norm, lyapunov_metric, transformed
+from .motors import ObserverModel
+from .observer import Observer
+from .system import OutputInjectionSystem
+
+
+@dataclass(frozen=True)
+class ObserverDesign:
+    """A complete observer design; see the module docstring for how G is built.
+
+    norm, weights, max_peak: the norm of the certificate ('spectral',
+    'weighted' with weights, or 'lyapunov' with plain-norm peak bound
+    max_peak). dt [s]: the nominal sample period for the discrete check.
+    """
+
+    model: ObserverModel
+    gains: Sequence[float]
+    velocity_gain: float = 0.0
+    estimate_load: bool = False
+    load_gain: float = 0.0
+    gain_matrix: Optional[np.ndarray] = None
+    norm: str = 'spectral'
+    weights: Optional[Sequence[float]] = None
+    max_peak: float = 10.0
+    dt: Optional[float] = None
+    initial_velocity: float = 0.0
+
+    @property
+    def system(self) -> OutputInjectionSystem:
+        """Return the system (1) the observer runs on, load-augmented when asked."""
+        s = self.model.system
+        return s.with_load_state() if self.estimate_load else s
+
+    @property
+    def G(self) -> np.ndarray:
+        """Return the gain matrix G (n x m)."""
+        s = self.system
+        if self.gain_matrix is not None and len(np.ravel(self.gain_matrix)) > 0:
+            G = np.asarray(self.gain_matrix, dtype=float)
+            if G.size != s.n * s.m:
+                raise ValueError(
+                    f'observer.gain_matrix: {np.ravel(G).tolist()} has {G.size} values; '
+                    f'{s.n} x {s.m} = {s.n * s.m} needed (row-major, states '
+                    f'{", ".join(s.state_names)} by outputs {", ".join(s.output_names)})')
+            return G.reshape(s.n, s.m)
+        G = self.model.gain_matrix(self.gains)
+        G[self.model.velocity_index, 0] += self.velocity_gain
+        if self.estimate_load:
+            row = np.zeros((1, s.m))
+            row[0, 0] = self.load_gain
+            G = np.vstack([G, row])
+        return G
+
+    @property
+    def error_matrix(self) -> np.ndarray:
+        """Return A - G C, eq. (3)."""
+        return self.system.error_matrix(self.G)
+
+    def weights_for_system(self) -> Optional[np.ndarray]:
+        """Return the norm weights, checked against the number of states."""
+        if self.norm == 'spectral' or (self.norm == 'lyapunov' and not self.weights):
+            return None
+        n = self.system.n
+        w = np.asarray(self.weights if self.weights is not None and len(self.weights) else
+                       np.ones(n), dtype=float)
+        if w.shape != (n,) or np.any(~np.isfinite(w)) or np.any(w <= 0):
+            raise ValueError(
+                f'observer.norm_weights: {w.tolist()} must be {n} numbers > 0 '
+                f'(one per state: {", ".join(self.system.state_names)})')
+        return w
+
+    def rate(self, candidates: int = 16) -> float:
+        """Return the certified rate -mu [1/s] in the design's norm (fast, for tuning)."""
+        M = self.error_matrix
+        if self.norm == 'spectral':
+            return -log_norm(M)
+        if self.norm == 'weighted':
+            w = self.weights_for_system()
+            return -log_norm(transformed(M, np.diag(w)))
+        T = lyapunov_metric(M, max_peak=self.max_peak, weights=self.weights_for_system(),
+                            candidates=candidates)
+        return -np.inf if T is None else -log_norm(transformed(M, T))
+
+    def certificate(self) -> Certificate:
+        """Return the contraction certificate of A - GC, with the structure's conditions."""
+        cert = certify(self.error_matrix, norm=self.norm, weights=self.weights_for_system(),
+                       max_peak=self.max_peak, dt=self.dt)
+        conds = self.conditions()
+        failed = [c for c in conds if not c.holds]
+        reason = cert.reason
+        if not cert.contracting and failed and self.is_paper_structure:
+            reason += '; failed: ' + '; '.join(
+                f'{c.text} (off by {-c.margin:.6g})' for c in failed)
+        if not cert.contracting and self.estimate_load and self.norm != 'lyapunov':
+            reason += ('; with load estimation the error matrix has (A - GC)_tau,tau = 0, so '
+                       'no diagonal weighting can certify it: use '
+                       'observer.certificate_norm: lyapunov')
+        return Certificate(**{**cert.__dict__, 'reason': reason,
+                              'conditions': [f'{c.text}: {"holds" if c.holds else "fails"}'
+                                             f' (margin {c.margin:.6g})' for c in conds]})
+
+    @property
+    def is_paper_structure(self) -> bool:
+        """Return whether G is exactly the paper's structure (no extra gains)."""
+        return (self.gain_matrix is None or len(np.ravel(self.gain_matrix)) == 0) and \
+            self.velocity_gain == 0 and not self.estimate_load
+
+    def conditions(self) -> List:
+        """Return the paper structure's tuning conditions at the free gains."""
+        return self.model.conditions(self.gains)
+
+    def x0_default(self) -> np.ndarray:
+        """Return the initial estimate of the unmeasured states (velocity, load)."""
+        x0 = np.zeros(self.system.n)
+        x0[self.model.velocity_index] = self.initial_velocity
+        return x0
+
+    def make_observer(self) -> Observer:
+        """Return an :class:`Observer` for this design."""
+        return Observer(self.system, self.G, x0_default=self.x0_default())
+
+    def physical(self, S: np.ndarray, sig) -> dict:
+        """Map estimates to physical signals; adds ``load_torque`` [N*m] = J tau_hat."""
+        out = self.model.physical(S, sig)
+        if self.estimate_load:
+            out['load_torque'] = self.model.params.J * S[:, -1]
+        return out

@@ -1,0 +1,101 @@
+"""The paper's figures as PNG files (matplotlib, headless Agg backend).
+
+For a simulated or replayed run: the velocity and its estimate (Fig. 3, 8,
+12), each observer state and its estimate (Fig. 4-5, 9-10, 13-14), and the
+error norm over the initial error norm (Fig. 6, 11, 15); plus Fig. 1, the
+trajectory norm of the motivating matrix (6).
+"""
+
+import os
+from typing import Dict, List, Optional
+
+import numpy as np
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, path: str) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    _pyplot().close(fig)
+    return path
+
+
+def series_plot(path: str, t: np.ndarray, lines: Dict[str, np.ndarray], ylabel: str,
+                title: str, ref: Optional[float] = None, logy: bool = False) -> str:
+    """Plot named lines over t [s] into one PNG; return its path."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    for i, (name, y) in enumerate(lines.items()):
+        ax.plot(t, y, label=name, lw=1.2 if i == 0 else 1.0, ls='-' if i == 0 else '--')
+    if ref is not None:
+        ax.axhline(ref, color='k', lw=0.8, ls=':')
+    if logy:
+        ax.set_yscale('log')
+    ax.set_xlabel('t [s]')
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc='best')
+    return _save(fig, path)
+
+
+def run_figures(out_dir: str, table: Dict[str, np.ndarray], state_names: List[str],
+                state_units: List[str], motor: str) -> List[str]:
+    """Write the paper's figures for a run table (see simulation.SimulationResult.table)."""
+    os.makedirs(out_dir, exist_ok=True)
+    t = table['t']
+    paths = [series_plot(os.path.join(out_dir, 'velocity.png'), t,
+                         {'omega (true)': table['omega'], 'omega_hat (estimate)':
+                          table['omega_hat']}, 'angular velocity [rad/s]',
+                         f'{motor}: angular velocity and its estimate')]
+    for name, unit in zip(state_names, state_units):
+        if name in table and name + '_hat' in table:
+            paths.append(series_plot(os.path.join(out_dir, f'state_{name}.png'), t,
+                                     {name: table[name], name + '_hat': table[name + '_hat']},
+                                     f'{name} [{unit}]', f'{motor}: {name} and its estimate'))
+    if 'error_norm_ratio' in table:
+        paths.append(series_plot(os.path.join(out_dir, 'error_norm.png'), t,
+                                 {'||e(t)|| / ||e(0)||': table['error_norm_ratio']},
+                                 'error norm / initial error norm',
+                                 f'{motor}: estimation error norm divided by initial',
+                                 ref=1.0))
+    paths.append(overview(os.path.join(out_dir, 'overview.png'), table, motor))
+    return paths
+
+
+def overview(path: str, table: Dict[str, np.ndarray], motor: str) -> str:
+    """Velocity, its error and the error norm ratio in one figure."""
+    plt = _pyplot()
+    t = table['t']
+    rows = 3 if 'error_norm_ratio' in table else 2
+    fig, axes = plt.subplots(rows, 1, figsize=(7, 2.4 * rows), sharex=True)
+    axes[0].plot(t, table['omega'], label='omega (true)')
+    axes[0].plot(t, table['omega_hat'], '--', label='omega_hat')
+    axes[0].set_ylabel('rad/s')
+    axes[0].legend(loc='best')
+    axes[0].set_title(f'{motor}: velocity estimate')
+    axes[1].plot(t, table['omega_hat'] - table['omega'], color='C3')
+    axes[1].set_ylabel('omega_hat - omega\n[rad/s]')
+    if rows == 3:
+        axes[2].semilogy(t, np.maximum(table['error_norm_ratio'], 1e-12), color='C2')
+        axes[2].axhline(1.0, color='k', lw=0.8, ls=':')
+        axes[2].set_ylabel('||e|| / ||e(0)||')
+    axes[-1].set_xlabel('t [s]')
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return _save(fig, path)
+
+
+def figure1(path: str, M: np.ndarray, x0: np.ndarray, horizon: float = 5.0) -> str:
+    """Fig. 1: ||x(t)|| for x' = M x, x(0) = x0 (the paper uses matrix (6))."""
+    from scipy.linalg import expm
+    t = np.linspace(0.0, horizon, 1001)
+    norms = [np.linalg.norm(expm(M * tk) @ x0) for tk in t]
+    return series_plot(path, t, {'||x(t)||': np.array(norms)}, '||x(t)||',
+                       'Fig. 1: trajectory norm of matrix (6), x(0) = [0 0 0 1]')

@@ -1,0 +1,143 @@
+"""General output-injection systems, eq. (1)-(3) of the paper.
+
+A system in output-injection form is
+
+    x' = A x + B u + g(C x, u) + Z tau,        y = C x          (1)
+
+and its observer (2) is
+
+    x_hat' = A x_hat + B u + g(y, u) + Z tau + G (y - C x_hat),
+
+so that the error e = x - x_hat obeys the linear equation
+
+    e' = (A - G C) e                                             (3)
+
+whatever g is, because g is evaluated at the measured y. Nothing here
+imports ROS: the nodes and the offline tools build on these objects.
+"""
+
+from dataclasses import dataclass, field
+from typing import Callable, Tuple
+
+import numpy as np
+
+# g(Y, U) -> N x n; Y is N x m (outputs in observer coordinates), U is N x r.
+Injection = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+def _zero_injection(n: int) -> Injection:
+    def g(Y, U):
+        return np.zeros((np.shape(Y)[0], n))
+    return g
+
+
+@dataclass(frozen=True)
+class OutputInjectionSystem:
+    """x' = A x + B u + g(Cx, u) + Z tau, y = C x: the paper's form (1).
+
+    ``g`` is vectorised: it maps an N x m array of outputs and an N x r array
+    of inputs to the N x n array of g(y_k, u_k). ``Z`` is n x 1: it carries the
+    load input tau = M_Z / J [rad/s^2] (eq. (21), (28), (37)).
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    Z: np.ndarray
+    g: Injection
+    state_names: Tuple[str, ...]
+    output_names: Tuple[str, ...]
+    input_names: Tuple[str, ...]
+    state_units: Tuple[str, ...] = field(default=())
+
+    def __post_init__(self):
+        """Check that the shapes of A, B, C, Z and the names agree."""
+        A = np.asarray(self.A, dtype=float)
+        n = A.shape[0]
+        if A.shape != (n, n):
+            raise ValueError(f'A: shape {A.shape} is not square')
+        C = np.atleast_2d(np.asarray(self.C, dtype=float))
+        B = np.asarray(self.B, dtype=float).reshape(n, -1)
+        Z = np.asarray(self.Z, dtype=float).reshape(n, 1)
+        if C.shape[1] != n:
+            raise ValueError(f'C: shape {C.shape} does not fit n = {n} states')
+        if len(self.state_names) != n:
+            raise ValueError(f'state_names: {len(self.state_names)} names for {n} states')
+        if len(self.output_names) != C.shape[0]:
+            raise ValueError(
+                f'output_names: {len(self.output_names)} names for {C.shape[0]} outputs')
+        if len(self.input_names) != B.shape[1]:
+            raise ValueError(
+                f'input_names: {len(self.input_names)} names for {B.shape[1]} inputs')
+        for name, value in (('A', A), ('B', B), ('C', C), ('Z', Z)):
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f'{name}: has a non-finite entry: {value.tolist()}')
+            value.setflags(write=False)
+        object.__setattr__(self, 'A', A)
+        object.__setattr__(self, 'B', B)
+        object.__setattr__(self, 'C', C)
+        object.__setattr__(self, 'Z', Z)
+
+    @property
+    def n(self) -> int:
+        """Number of states."""
+        return self.A.shape[0]
+
+    @property
+    def m(self) -> int:
+        """Number of outputs."""
+        return self.C.shape[0]
+
+    def error_matrix(self, G: np.ndarray) -> np.ndarray:
+        """Return the error matrix A - G C of eq. (3)."""
+        G = np.asarray(G, dtype=float)
+        if G.shape != (self.n, self.m):
+            raise ValueError(f'G: shape {G.shape}, expected {(self.n, self.m)}')
+        return self.A - G @ self.C
+
+    def rhs(self, x: np.ndarray, u: np.ndarray, tau: float = 0.0) -> np.ndarray:
+        """Right-hand side of (1) at one state: A x + B u + g(Cx, u) + Z tau."""
+        x = np.asarray(x, dtype=float)
+        u = np.atleast_1d(np.asarray(u, dtype=float))
+        y = self.C @ x
+        return (self.A @ x + self.B @ u + self.g(y[None, :], u[None, :])[0]
+                + self.Z[:, 0] * tau)
+
+    def observability_rank(self) -> int:
+        """Rank of S = [C; CA; ...; CA^(n-1)], the test quoted after eq. (3)."""
+        blocks = [self.C]
+        for _ in range(self.n - 1):
+            blocks.append(blocks[-1] @ self.A)
+        return int(np.linalg.matrix_rank(np.vstack(blocks)))
+
+    def with_load_state(self) -> 'OutputInjectionSystem':
+        """Augment the state with a constant load tau (tau' = 0).
+
+        x_a = [x; tau], A_a = [[A, Z], [0, 0]], C_a = [C, 0]: the load becomes
+        a state the observer estimates, so an unknown constant load no longer
+        biases the velocity estimate. The known-load input Z stays, so a
+        measured part of the load can still be fed in.
+        """
+        n = self.n
+        A = np.zeros((n + 1, n + 1))
+        A[:n, :n] = self.A
+        A[:n, n] = self.Z[:, 0]
+        B = np.vstack([self.B, np.zeros((1, self.B.shape[1]))])
+        C = np.hstack([self.C, np.zeros((self.m, 1))])
+        Z = np.vstack([self.Z, [[0.0]]])
+        g0 = self.g
+
+        def g(Y, U):
+            return np.hstack([g0(Y, U), np.zeros((np.shape(Y)[0], 1))])
+
+        units = self.state_units + ('rad/s^2',) if self.state_units else ()
+        return OutputInjectionSystem(
+            A=A, B=B, C=C, Z=Z, g=g,
+            state_names=self.state_names + ('load_accel',),
+            output_names=self.output_names, input_names=self.input_names,
+            state_units=units)
+
+
+def zero_injection(n: int) -> Injection:
+    """Return g = 0 for a linear system of n states (e.g. eq. (21))."""
+    return _zero_injection(n)
