@@ -102,16 +102,16 @@ _SPECS = [
     _p('motor.inertia', float, 0.01, 'kg*m^2', 'J, rotor inertia', low=0.0, low_open=True),
     _p('motor.viscous_friction', float, 0.1, 'N*m*s/rad', 'Bv, viscous friction', low=0.0),
     # observer
-    _p('observer.model', str, 'full', '', 'full: the paper\'s observer (position or both '
+    _p('observer.model', str, 'full', '', "full: the paper's observer (position or both "
        'currents measured, voltages as inputs); current_fed: measured current drives the '
        'mechanics, only position is an output (no voltage needed)', choices=OBSERVER_MODELS),
-    _p('observer.tuning', str, 'paper', '', 'paper: the paper\'s example gains; manual: '
+    _p('observer.tuning', str, 'paper', '', "paper: the paper's example gains; manual: "
        'observer.gains; closed_form: Example 3 (field motor); auto: maximise the certified '
        'rate within observer.max_bandwidth', choices=TUNINGS),
-    _p('observer.gains', list, [], '1/s', 'free gains of the paper\'s structure: [g11, g22] '
+    _p('observer.gains', list, [], '1/s', "free gains of the paper's structure: [g11, g22] "
        '(eq. (26), (31), (41)); [g1] for current_fed (tuning: manual)'),
     _p('observer.velocity_gain', float, 0.0, '1/s^2', 'added to the velocity row of G on the '
-       'first output (0: the paper\'s structure)'),
+       "first output (0: the paper's structure)"),
     _p('observer.estimate_load', bool, False, '', 'estimate a constant load torque as an '
        'extra state (needs certificate_norm lyapunov)'),
     _p('observer.load_gain', float, 0.0, '1/s^3', 'gain of the load state on the first '
@@ -398,8 +398,7 @@ def design_from(values: Dict[str, Any], motor: MotorParameters) -> ObserverDesig
         gain_matrix=gm or None, norm=v['observer.certificate_norm'],
         weights=tuple(v['observer.norm_weights']) or None, max_peak=v['observer.max_peak'],
         dt=v['observer.sample_period'], initial_velocity=v['observer.initial_velocity'])
-    if gm:
-        design.G  # checks the size
+    design.G  # checks the number of gains, or the size of gain_matrix
     design.weights_for_system()
     if tuning == 'auto':
         design = _auto(_key(v))

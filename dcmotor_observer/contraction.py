@@ -19,6 +19,7 @@ norm is negative; in the spectral norm that implies sup_t ||exp(Mt)||_2 = 1.
 from dataclasses import asdict, dataclass, field
 import math
 from typing import List, Optional, Sequence, Tuple
+import warnings
 
 import numpy as np
 from scipy.linalg import expm, matrix_balance, solve_continuous_lyapunov
@@ -100,17 +101,30 @@ def peak_factor(M) -> Tuple[float, float]:
     alpha = spectral_abscissa(M)
     if alpha >= 0:
         return math.inf, math.inf
-    scale = max(np.linalg.norm(M, 2), 1e-300)
-    horizon = 40.0 / -alpha
-    times = np.concatenate([[0.0], np.geomspace(1e-4 / scale, horizon, 600)])
-    norms = _norms(M, times)
+    # sup_t ||exp(M t)|| is invariant under time scaling: work with M / ||M||, so that
+    # matrices of any magnitude take the same path, then scale the time back.
+    scale = float(np.linalg.norm(M, 2))
+    M1 = M / scale
+    horizon = 40.0 / -(alpha / scale)
+    times = np.concatenate([[0.0], np.geomspace(1e-4, max(horizon, 1e-3), 600)])
+    try:
+        with np.errstate(over='ignore', invalid='ignore'):
+            norms = _norms(M1, times)
+    except (np.linalg.LinAlgError, ValueError):
+        return math.inf, math.inf
+    if not np.all(np.isfinite(norms)):
+        return math.inf, float(times[np.argmin(np.isfinite(norms))]) / scale
     k = int(np.argmax(norms))
     lo, hi = times[max(k - 1, 0)], times[min(k + 1, len(times) - 1)]
-    res = minimize_scalar(lambda t: -_norms(M, [t])[0], bounds=(lo, hi), method='bounded',
-                          options={'xatol': 1e-10 * max(hi, 1e-12)})
-    if -res.fun > norms[k]:
-        return float(-res.fun), float(res.x)
-    return float(norms[k]), float(times[k])
+    try:
+        with np.errstate(over='ignore', invalid='ignore'):
+            res = minimize_scalar(lambda t: -_norms(M1, [t])[0], bounds=(lo, hi),
+                                  method='bounded', options={'xatol': 1e-10 * max(hi, 1e-12)})
+    except (np.linalg.LinAlgError, ValueError):
+        res = None
+    if res is not None and np.isfinite(res.fun) and -res.fun > norms[k]:
+        return float(-res.fun), float(res.x) / scale
+    return float(norms[k]), float(times[k]) / scale
 
 
 def transformed(M, T) -> np.ndarray:
@@ -127,8 +141,14 @@ def balancing_weights(M) -> np.ndarray:
     this is the choice of units in which the error dynamics are least
     non-normal (NOTES.md, "Units and weighted norms").
     """
-    _, (scale, _) = matrix_balance(_square(M), permute=False, separate=True)
-    return 1.0 / np.asarray(scale, dtype=float)
+    M = _square(M)
+    with warnings.catch_warnings(), np.errstate(all='ignore'):
+        warnings.simplefilter('ignore', RuntimeWarning)
+        _, (scale, _) = matrix_balance(M, permute=False, separate=True)
+    w = 1.0 / np.asarray(scale, dtype=float)
+    if not np.all(np.isfinite(w)) or np.any(w <= 0):
+        return np.ones(M.shape[0])  # degenerate entries (denormals): keep the units
+    return w
 
 
 def lyapunov_metric(M, max_peak: float = 10.0, weights: Optional[Sequence[float]] = None,
@@ -155,7 +175,10 @@ def lyapunov_metric(M, max_peak: float = 10.0, weights: Optional[Sequence[float]
     for frac in 1.0 - np.geomspace(1.0, 1e-3, candidates):
         Ms = Mw - frac * alpha * np.eye(n)  # Mw + s I with s = -frac * alpha > 0
         try:
-            P = solve_continuous_lyapunov(Ms.T, -np.eye(n))
+            with warnings.catch_warnings():
+                # a near-singular shift only gives a poor candidate, checked below
+                warnings.simplefilter('ignore', RuntimeWarning)
+                P = solve_continuous_lyapunov(Ms.T, -np.eye(n))
             P = 0.5 * (P + P.T)
             ev = np.linalg.eigvalsh(P)
             if ev[0] <= 0 or math.sqrt(ev[-1] / ev[0]) > max_peak:
@@ -281,7 +304,7 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
     if dt is not None:
         Phi = transformed(expm(M * dt), T)
         d_norm = float(np.linalg.norm(Phi, 2))
-        d_bound = float(math.exp(mu * dt))
+        d_bound = math.exp(mu * dt) if mu * dt < 700 else math.inf
     return Certificate(
         matrix=M.tolist(), norm=norm if transform is None else 'lyapunov',
         transform=T.tolist(), log_norm=mu, log_norm_spectral=mu2,

@@ -46,13 +46,13 @@ class ObserverDesign:
 
     @property
     def system(self) -> OutputInjectionSystem:
-        """Return the system (1) the observer runs on, load-augmented when asked."""
+        """Return the output-injection form (1) it runs on, with the load state if asked."""
         s = self.model.system
         return s.with_load_state() if self.estimate_load else s
 
     @property
     def G(self) -> np.ndarray:
-        """Return the gain matrix G (n x m)."""
+        """Return the n x m gain matrix G."""
         s = self.system
         if self.gain_matrix is not None and len(np.ravel(self.gain_matrix)) > 0:
             G = np.asarray(self.gain_matrix, dtype=float)

@@ -78,7 +78,8 @@ class MotorParameters:
                 continue
             value = getattr(self, f.name)
             if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f'motor.{_PARAM_NAMES[f.name]}: {value!r} must be a finite number')
+                raise ValueError(
+                    f'motor.{_PARAM_NAMES[f.name]}: {value!r} must be a finite number')
         positive = ['Lt', 'J']
         nonnegative = ['Rt', 'Bv', 'Rw', 'Lw', 'Laf', 'iw', 'K']
         if self.kind == 'field':
@@ -209,7 +210,7 @@ class Condition:
 
     @property
     def holds(self) -> bool:
-        """Return whether the condition holds (strictly)."""
+        """Return True when the condition is met, strictly."""
         return self.margin > 0
 
 
@@ -240,8 +241,8 @@ class ObserverModel:
     _physical: Callable = None
     _from_plant: Callable = None
 
-    def measurements(self, sig: Dict[str, np.ndarray]) -> Tuple[np.ndarray, np.ndarray,
-                                                                 np.ndarray]:
+    def measurements(self, sig: Dict[str, np.ndarray]
+                     ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return (Y, U, tau) in observer coordinates from named signal arrays."""
         Y, U = self._measure(sig)
         MZ = np.asarray(sig.get('load_torque', np.zeros(len(Y))), dtype=float)

@@ -10,10 +10,13 @@ hold) and integrating exactly,
 
     x_k = Phi x_{k-1} + Gp w_{k-1} + Gc w_k,    Phi = exp(M dt),
 
-so the estimate at t_k already uses y(t_k), and the error map is exactly Phi
-with ||Phi|| <= exp(mu dt) (Definition 1). ``Observer.run`` processes whole
-arrays; ``Observer.step`` is ``run`` on one sample: one code path, equal
-results.
+so the estimate at t_k already uses y(t_k). The error obeys
+e_k = Phi e_{k-1} + r_k: Phi = exp((A - GC) dt) keeps the certificate,
+||Phi|| <= exp(mu dt) (Definition 1), and r_k = O(dt^3) is the local error of
+interpolating y and u linearly between samples (zero when they are linear).
+
+``Observer.run`` processes whole arrays; ``Observer.step`` is ``run`` on one
+sample: one code path, equal results.
 """
 
 from collections import OrderedDict
@@ -25,7 +28,8 @@ from scipy.linalg import expm
 from .system import OutputInjectionSystem
 
 
-def foh_matrices(M: np.ndarray, dts: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def foh_matrices(M: np.ndarray, dts: np.ndarray
+                 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return (Phi, Gp, Gc) for each dt: the exact FOH discretisation of x' = M x + w.
 
     Uses one matrix exponential of the block matrix [[M, I, 0], [0, 0, I/dt],
