@@ -87,7 +87,7 @@ _SPECS = [
     # motor: physical parameters, eq. (20); defaults: CTMS permanent-magnet motor
     _p('motor.type', str, 'armature', '', 'motor kind: armature (armature controlled, '
        'separately excited or permanent magnet, eq. (21)), series (eq. (27)), field (field '
-       'controlled, sensorless, eq. (32))', choices=MOTOR_TYPES),
+       'controlled, sensorless, eq. (32))', choices=MOTOR_TYPES, runtime=False),
     _p('motor.armature_resistance', float, 1.0, 'ohm', 'Rt, armature resistance', low=0.0),
     _p('motor.armature_inductance', float, 0.5, 'H', 'Lt, armature inductance', low=0.0,
        low_open=True),
@@ -104,7 +104,8 @@ _SPECS = [
     # observer
     _p('observer.model', str, 'full', '', "full: the paper's observer (position or both "
        'currents measured, voltages as inputs); current_fed: measured current drives the '
-       'mechanics, only position is an output (no voltage needed)', choices=OBSERVER_MODELS),
+       'mechanics, only position is an output (no voltage needed)', choices=OBSERVER_MODELS,
+       runtime=False),
     _p('observer.tuning', str, 'paper', '', "paper: the paper's example gains; manual: "
        'observer.gains; closed_form: Example 3 (field motor); auto: maximise the certified '
        'rate within observer.max_bandwidth', choices=TUNINGS),
@@ -164,6 +165,9 @@ _SPECS = [
        runtime=False),
     _p('simulator.duration', float, 0.0, 's', 'stop after this simulated time (0: run on)',
        low=0.0, runtime=False),
+    _p('simulator.wait_for_subscriber', bool, True, '', 'start the clock only once '
+       'joint_states (or armature_current) has a subscriber, so no sample is lost to '
+       'discovery', runtime=False),
     _p('simulator.encoder_counts_per_rev', int, 4096, '', 'encoder resolution (0: ideal)',
        low=0, runtime=False),
     _p('simulator.current_noise_std', float, 0.0, 'A', 'white noise on measured currents',
@@ -301,7 +305,7 @@ class Config:
 
     values: Dict[str, Any]
     motor: MotorParameters
-    design: ObserverDesign
+    design: Optional[ObserverDesign]
     limits: Limits
 
     def __getitem__(self, name: str) -> Any:
@@ -410,11 +414,15 @@ def limits_from(values: Dict[str, Any]) -> Limits:
     return Limits(**{f: values[f'limits.{f}'] for f in Limits.__dataclass_fields__})
 
 
-def build(params: Dict[str, Any]) -> Config:
-    """Validate flat parameters and build the :class:`Config` (errors name the field)."""
+def build(params: Dict[str, Any], observer: bool = True) -> Config:
+    """Validate flat parameters and build the :class:`Config` (errors name the field).
+
+    ``observer=False`` skips the observer design (the simulator needs none).
+    """
     values = validate(params)
     motor = motor_from(values)
-    return Config(values=values, motor=motor, design=design_from(values, motor),
+    return Config(values=values, motor=motor,
+                  design=design_from(values, motor) if observer else None,
                   limits=limits_from(values))
 
 

@@ -115,7 +115,13 @@ class Observer:
         return x0
 
     def _matrices(self, dts: np.ndarray):
-        """Return Phi, Gp, Gc stacks and, per step, the index of its dt (LRU-cached)."""
+        """Return Phi, Gp, Gc stacks and, per step, the index of its dt (LRU-cached).
+
+        dt is taken in whole nanoseconds, the resolution of ROS time, so that the
+        float rounding of sample times neither jitters dt nor defeats the cache.
+        """
+        ns = np.rint(dts * 1e9)
+        dts = np.where(ns >= 1, ns * 1e-9, dts)
         uniq, inverse = np.unique(dts, return_inverse=True)
         missing = [d for d in uniq.tolist() if d not in self._cache]
         if missing:

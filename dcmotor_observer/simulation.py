@@ -110,6 +110,39 @@ class PlantSimulator:
                 pts.update(self.inputs[n].breakpoints(t0, t1))
         return sorted(pts)
 
+    def step_rk4(self, t1: float) -> np.ndarray:
+        """Advance to t1 with classical RK4 (cheap, for the real-time simulator node).
+
+        Substeps keep h * rho <= 0.25, rho the spectral radius of the plant's
+        Jacobian at the current state (numerical), well inside RK4's stability
+        region for the stiff electrical modes.
+        """
+        h_total = t1 - self.t
+        if h_total <= 0:
+            return self.x.copy()
+        rhs = self.plant.rhs
+        x, t = self.x, self.t
+        u0, MZ0 = self.input_values(t)[0], float(self.load(t))
+        f0 = rhs(x, u0, MZ0)
+        eps = 1e-6 * (1.0 + np.abs(x))
+        J = np.column_stack([(rhs(x + e, u0, MZ0) - f0) / e[i]
+                             for i, e in enumerate(np.diag(eps))])
+        rho = float(np.max(np.abs(np.linalg.eigvals(J))))
+        n = max(1, int(math.ceil(h_total * rho / 0.25)))
+        h = h_total / n
+
+        def f(tt, xx):
+            return rhs(xx, self.input_values(tt)[0], float(self.load(tt)))
+        for k in range(n):
+            tk = t + k * h
+            k1 = f(tk, x)
+            k2 = f(tk + h / 2, x + h / 2 * k1)
+            k3 = f(tk + h / 2, x + h / 2 * k2)
+            k4 = f(tk + h, x + h * k3)
+            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.x, self.t = x, float(t1)
+        return x.copy()
+
     def advance(self, times) -> np.ndarray:
         """Integrate to each of the increasing times (> current t); return the states."""
         times = np.atleast_1d(np.asarray(times, dtype=float))

@@ -72,3 +72,17 @@ def test_csv_has_the_documented_columns(tmp_path):
         assert col in header
     data = np.loadtxt(path, delimiter=',', skiprows=1)
     assert data.shape == (len(r.estimate.t), len(header))
+
+
+@pytest.mark.parametrize('name', CONFIGS[:4])
+def test_rk4_stepping_of_the_live_simulator_agrees_with_lsoda(name):
+    from dcmotor_observer.simulation import PlantSimulator
+    cfg = load_config(config_path(name))
+    args = (cfg.plant(), cfg.plant_initial_state(), cfg.plant_inputs(),
+            cfg.profile('simulator.load'))
+    t = np.arange(1, 501) * 1e-3
+    ref = PlantSimulator(*args).advance(t)
+    sim = PlantSimulator(*args)
+    rk = np.array([sim.step_rk4(tk) for tk in t])
+    scale = np.max(np.abs(ref), axis=0) + 1e-9
+    assert np.max(np.abs(rk - ref) / scale) < 1e-5

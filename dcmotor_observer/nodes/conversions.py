@@ -1,0 +1,105 @@
+"""Message <-> core conversions: stamps to seconds, estimates and certificates to messages."""
+
+import math
+from typing import Dict, List, Optional
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+NS = 1_000_000_000
+
+# Sensor-data QoS (best effort: matches reliable and best-effort publishers) with a deep
+# queue: the default depth of 5 loses samples whenever a callback runs a little late.
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def stamp_ns(stamp: Time) -> int:
+    """Return a builtin_interfaces/Time as integer nanoseconds."""
+    return int(stamp.sec) * NS + int(stamp.nanosec)
+
+
+def to_stamp(ns: int) -> Time:
+    """Return integer nanoseconds as builtin_interfaces/Time."""
+    return Time(sec=int(ns // NS), nanosec=int(ns % NS))
+
+
+class TimeBase:
+    """Seconds relative to an origin, so float64 keeps nanosecond resolution.
+
+    The origin is the whole second of the first stamp seen; an epoch stamp
+    as float64 seconds would only resolve about 0.2 us. The offline replay
+    uses the same class, so both compute the same sample times.
+    """
+
+    def __init__(self):
+        """Start without an origin; the first stamp sets it."""
+        self.origin_ns: Optional[int] = None
+
+    def seconds(self, ns: int) -> float:
+        """Return ns as seconds since the origin."""
+        if self.origin_ns is None:
+            self.origin_ns = (ns // NS) * NS
+        return (ns - self.origin_ns) / NS
+
+    def ns(self, seconds: float) -> int:
+        """Return seconds since the origin as absolute nanoseconds."""
+        return int(round(seconds * NS)) + (self.origin_ns or 0)
+
+
+def joint_position(msg: JointState, joint: str):
+    """Return (position [rad], None) of ``joint`` in a JointState, or (None, reason)."""
+    try:
+        k = list(msg.name).index(joint)
+    except ValueError:
+        return None, f'missing_joint:{joint}'
+    if k >= len(msg.position):
+        return None, 'short_position_array'
+    return float(msg.position[k]), None
+
+
+def estimate_joint_state(ns: int, joint: str, physical: Dict[str, float]) -> JointState:
+    """Return the estimate as JointState: position (if estimated), velocity, effort = load.
+
+    effort carries the estimated load torque [N*m] when the load is
+    estimated, else it is empty. The sensorless (field-controlled) observer
+    estimates no position: position is then empty.
+    """
+    msg = JointState()
+    msg.header.stamp = to_stamp(ns)
+    msg.name = [joint]
+    if 'position' in physical:
+        msg.position = [float(physical['position'])]
+    msg.velocity = [float(physical['velocity'])]
+    if 'load_torque' in physical:
+        msg.effort = [float(physical['load_torque'])]
+    return msg
+
+
+def kv(key: str, value) -> KeyValue:
+    """Return a diagnostic KeyValue; floats with 6 significant digits."""
+    if isinstance(value, float):
+        value = 'inf' if math.isinf(value) else f'{value:.6g}'
+    return KeyValue(key=key, value=str(value))
+
+
+def certificate_values(cert) -> List[KeyValue]:
+    """Return the certificate's fields as diagnostic key/values."""
+    eig = ', '.join(f'{re:.6g}' + (f'{im:+.6g}j' if im else '') for re, im in cert.eigenvalues)
+    out = [kv('certificate.contracting', cert.contracting), kv('certificate.norm', cert.norm),
+           kv('certificate.log_norm [1/s]', cert.log_norm),
+           kv('certificate.rate [1/s]', cert.rate),
+           kv('certificate.gershgorin_bound [1/s]', cert.gershgorin_bound),
+           kv('certificate.peak_factor', cert.peak_factor),
+           kv('certificate.peak_bound', cert.peak_bound),
+           kv('certificate.eigenvalues [1/s]', eig),
+           kv('certificate.reason', cert.reason)]
+    if cert.discrete_norm is not None:
+        out.append(kv('certificate.discrete_norm', cert.discrete_norm))
+    return out
+
+
+LEVEL_NAMES = {DiagnosticStatus.OK: 'OK', DiagnosticStatus.WARN: 'WARN',
+               DiagnosticStatus.ERROR: 'ERROR', DiagnosticStatus.STALE: 'STALE'}

@@ -1,0 +1,336 @@
+"""The observer node: measured topics in, contraction-certified velocity estimate out.
+
+Subscribes (sensor-data QoS, all remappable):
+  joint_states      sensor_msgs/JointState  position [rad] of io.joint_name (trigger)
+  armature_current  std_msgs/Float64 [A]    (the trigger of the sensorless field motor)
+  field_current     std_msgs/Float64 [A]    (field motor)
+  armature_voltage  std_msgs/Float64 [V]    (full observer)
+  field_voltage     std_msgs/Float64 [V]    (field motor)
+  load_torque       std_msgs/Float64 [N*m]  known load, optional (default 0)
+Publishes:
+  velocity          std_msgs/Float64 [rad/s]
+  estimate          sensor_msgs/JointState  position [rad], velocity [rad/s], effort =
+                                            estimated load [N*m] (estimate_load), stamped
+                                            with the measurement time
+  estimate/armature_current, estimate/field_current, estimate/load_torque
+                    std_msgs/Float64 [A], [A], [N*m], where the model estimates them
+  /diagnostics      diagnostic_msgs/DiagnosticArray
+Service:
+  ~/reset           std_srvs/Trigger: re-initialise from the latest measurements
+
+Every sample goes through :class:`dcmotor_observer.estimator.Estimator`, the
+same code the offline replay runs. The node only translates.
+"""
+
+import argparse
+from collections import Counter
+import functools
+import math
+import sys
+from typing import Dict, Optional
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from . import params
+from .conversions import certificate_values, estimate_joint_state, joint_position, kv, \
+    LEVEL_NAMES, SENSOR_QOS, stamp_ns, TimeBase
+from ..config import build, Config, SCHEMA
+from ..estimator import Estimator, SampleAssembler
+
+PREFIXES = ('motor.', 'observer.', 'limits.', 'io.')
+SCALAR_TOPICS = ('armature_current', 'field_current', 'armature_voltage', 'field_voltage',
+                 'load_torque')
+ESTIMATED = ('armature_current', 'field_current', 'load_torque')
+
+
+class StartupError(Exception):
+    """The configuration cannot start an observer; the message says why."""
+
+
+def trigger_signals(cfg: Config):
+    """Return the signals whose message makes a sample: the position, else the current."""
+    return ('position',) if 'position' in cfg.design.model.signals else ('armature_current',)
+
+
+class ObserverNode(Node):
+    """Contraction-checked output-injection observer (see the module docstring)."""
+
+    def __init__(self, node_name: str = 'observer', **kwargs):
+        """Declare the parameters, check the gains, and wire the topics."""
+        super().__init__(node_name, **kwargs)
+        try:
+            params.declare(self, PREFIXES)
+        except ValueError as e:
+            raise StartupError(f'bad parameters: {e}') from e
+        self._values = params.values(self, PREFIXES)
+        try:
+            cfg = build(self._values)
+        except ValueError as e:
+            raise StartupError(f'bad parameters: {e}') from e
+        cert = cfg.design.certificate()
+        if not cert.contracting and not cfg['observer.allow_non_contracting']:
+            raise StartupError(
+                f'the configured gains do not contract: {cert.reason}. Fix the gains, or set '
+                'observer.allow_non_contracting: true to run anyway (diagnostics will WARN)')
+        if not cert.contracting:
+            self.get_logger().warn(f'running with non-contracting gains: {cert.reason}')
+        self._cfg, self._cert = cfg, cert
+        self._pending: Optional[tuple] = None
+        self.estimator = Estimator(cfg.design, cfg.limits)
+        self._time = TimeBase()
+        self._joint = cfg['io.joint_name']
+        model = cfg.design.model
+        self._trigger = trigger_signals(cfg)
+        self.assembler = SampleAssembler(model.signals, self._trigger,
+                                         cfg.limits.stale_timeout)
+        self._last_sample: Optional[Dict[str, float]] = None
+        self._last_sample_ns = 0
+        self.skips = Counter()          # reasons found before the estimator (messages)
+        self._period_counts = Counter()
+        self._period_skips = 0
+        self._period_accepted = 0
+        self._last_rx: Dict[str, float] = {}
+        self.published = 0
+
+        qos = SENSOR_QOS
+        self._topics = []
+        if 'position' in model.signals:
+            self.create_subscription(JointState, 'joint_states', self._on_joint_state, qos)
+            self._topics.append('joint_states')
+        for name in SCALAR_TOPICS:
+            if name in model.signals or name == 'load_torque':
+                self.create_subscription(Float64, name,
+                                         functools.partial(self._on_scalar, name), qos)
+                self._topics.append(name)
+        self._pub_velocity = self.create_publisher(Float64, 'velocity', qos)
+        self._pub_estimate = self.create_publisher(JointState, 'estimate', qos)
+        self._pub_scalar = {name: self.create_publisher(Float64, f'estimate/{name}', qos)
+                            for name in ESTIMATED}
+        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self._diag_period = cfg['io.diagnostic_period']
+        self.create_timer(self._diag_period, self.publish_diagnostics)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._post_set_parameters)
+        self.get_logger().info(
+            f'{model.name} observer ({cfg.motor.kind} motor, {model.equation}), '
+            f'{cert.reason}; inputs: {", ".join(self._topics)}')
+
+    # ----------------------------------------------------------------- inputs
+    def _now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    def _skip(self, reason: str) -> None:
+        self.skips[reason] += 1
+        self._period_skips += 1
+
+    def _on_joint_state(self, msg: JointState) -> None:
+        self._period_counts['joint_states'] += 1
+        self._last_rx['joint_states'] = self._now_s()
+        pos, why = joint_position(msg, self._joint)
+        if why is not None:
+            self._skip(why)
+            return
+        ns = stamp_ns(msg.header.stamp)
+        if ns == 0:  # no stamp: the node clock (sim time with use_sim_time)
+            ns = self.get_clock().now().nanoseconds
+        self._sample(ns, {'position': pos})
+
+    def _on_scalar(self, name: str, msg: Float64) -> None:
+        now = self._now_s()
+        self._period_counts[name] += 1
+        self._last_rx[name] = now
+        if name in self._trigger:
+            self._sample(self.get_clock().now().nanoseconds, {name: float(msg.data)})
+        else:
+            self.assembler.hold(name, float(msg.data), now)
+
+    def _sample(self, ns: int, values: Dict[str, float]) -> None:
+        sample, why = self.assembler.trigger(self._time.seconds(ns), values, self._now_s())
+        if sample is None:
+            self._skip(why)
+            return
+        self._last_sample, self._last_sample_ns = sample, ns
+        self._process(sample, ns)
+
+    def _process(self, sample: Dict[str, float], ns: int) -> None:
+        batch = self.estimator.process({k: [v] for k, v in sample.items()})
+        self._period_skips += len(batch.skipped)
+        if len(batch.index) == 0:
+            return
+        phys = {k: float(v[0]) for k, v in batch.physical.items()}
+        if not all(math.isfinite(v) for v in phys.values()):
+            self._skip('nonfinite_estimate')  # cannot happen: the estimator checks
+            return
+        self._period_accepted += 1
+        self._pub_velocity.publish(Float64(data=phys['velocity']))
+        self._pub_estimate.publish(estimate_joint_state(ns, self._joint, phys))
+        for name, pub in self._pub_scalar.items():
+            if name in phys:
+                pub.publish(Float64(data=phys[name]))
+        self.published += 1
+
+    def _on_reset(self, request, response):
+        self.estimator.reset()
+        if self._last_sample is None:
+            response.success = True
+            response.message = 'estimate cleared; no measurement yet: the next good sample ' \
+                               'initialises it'
+            return response
+        self._process(self._last_sample, self._last_sample_ns)
+        response.success = self.estimator.observer.initialized
+        response.message = (f're-initialised from the measurement at t = '
+                            f'{self._last_sample_ns * 1e-9:.9f} s' if response.success else
+                            'estimate cleared; the latest measurement was not usable ('
+                            f'{self.estimator.last_skip}): the next good sample initialises it')
+        return response
+
+    # ------------------------------------------------------------- parameters
+    def _on_set_parameters(self, changes) -> SetParametersResult:
+        """Check a set of changes as a whole: valid values and a contracting observer."""
+        values = dict(self._values)
+        for p in changes:
+            if p.name in SCHEMA:
+                values[p.name] = params.as_python(p)
+        try:
+            cfg = build(values)
+        except ValueError as e:
+            return SetParametersResult(successful=False, reason=f'rejected: {e}')
+        cert = cfg.design.certificate()
+        if not cert.contracting and not cfg['observer.allow_non_contracting']:
+            return SetParametersResult(
+                successful=False,
+                reason=f'rejected: the observer would not contract: {cert.reason}')
+        self._pending = (values, cfg, cert)
+        return SetParametersResult(successful=True)
+
+    def _post_set_parameters(self, changes) -> None:
+        """Apply an accepted change from the next sample on, keeping the estimate."""
+        if self._pending is None:
+            return
+        self._values, self._cfg, self._cert = self._pending
+        self._pending = None
+        self.estimator.set_design(self._cfg.design)
+        self.estimator.limits = self._cfg.limits
+        self.assembler.stale_timeout = self._cfg.limits.stale_timeout
+        self.get_logger().info(f'parameters changed ({", ".join(p.name for p in changes)}): '
+                               f'{self._cert.reason}')
+
+    # ------------------------------------------------------------ diagnostics
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """Return the node's diagnostic status: certificate, rates, skips and level."""
+        now = self._now_s()
+        st = DiagnosticStatus(name=f'{self.get_name()}: velocity observer',
+                              hardware_id=self._joint)
+        values = certificate_values(self._cert)
+        for topic in self._topics:
+            values.append(kv(f'rate.{topic} [Hz]', self._period_counts[topic] /
+                             self._diag_period))
+            age = now - self._last_rx[topic] if topic in self._last_rx else math.inf
+            values.append(kv(f'age.{topic} [s]', age))
+        values.append(kv('samples.accepted', self.estimator.accepted))
+        values.append(kv('samples.published', self.published))
+        skipped = self.skips + self.estimator.counts
+        for reason, n in sorted(skipped.items()):
+            values.append(kv(f'skipped.{reason}', n))
+        for event, n in sorted(self.estimator.events.items()):
+            values.append(kv(f'events.{event}', n))
+        values.append(kv('skipped_last_period', self._period_skips))
+        st.values = values
+        trigger_topic = 'joint_states' if self._trigger == ('position',) else self._trigger[0]
+        silent = now - self._last_rx.get(trigger_topic, -math.inf)
+        stale = self._cfg.limits.stale_timeout
+        missing = [t for t in self._topics if t != 'load_torque' and
+                   now - self._last_rx.get(t, -math.inf) > stale]
+        if silent > stale:
+            st.level = DiagnosticStatus.STALE
+            st.message = (f'no {trigger_topic} for {silent:.3g} s' if math.isfinite(silent)
+                          else f'no {trigger_topic} received yet')
+            if missing:
+                st.message += f'; silent inputs: {", ".join(missing)}'
+        elif self._period_counts[trigger_topic] and not self._period_accepted:
+            st.level = DiagnosticStatus.ERROR
+            last = max(skipped.items(), key=lambda kv_: kv_[1])[0] if skipped else '?'
+            st.message = f'inputs arrive but no sample was usable (most often: {last})'
+        elif not self._cert.contracting or missing or self._period_skips:
+            st.level = DiagnosticStatus.WARN
+            parts = []
+            if not self._cert.contracting:
+                parts.append('gains do not contract (allowed by '
+                             'observer.allow_non_contracting)')
+            if missing:
+                parts.append(f'silent inputs: {", ".join(missing)}')
+            if self._period_skips:
+                parts.append(f'{self._period_skips} samples skipped '
+                             f'(last: {self.estimator.last_skip or self._last_skip_reason()})')
+            st.message = '; '.join(parts)
+        else:
+            st.level = DiagnosticStatus.OK
+            st.message = (f'{self._period_accepted / self._diag_period:.0f} samples/s, '
+                          f'certified rate {self._cert.rate:.4g} 1/s')
+        st.message = f'{LEVEL_NAMES[st.level]}: {st.message}'
+        return st
+
+    def _last_skip_reason(self) -> str:
+        return max(self.skips.items(), key=lambda kv_: kv_[1])[0] if self.skips else '?'
+
+    def publish_diagnostics(self) -> None:
+        """Publish /diagnostics and start a new counting period."""
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [self.diagnostic_status()]
+        self._pub_diag.publish(arr)
+        self._period_counts.clear()
+        self._period_skips = 0
+        self._period_accepted = 0
+
+
+def make_executor(kind: str):
+    """Return the executor: 'single' (SingleThreadedExecutor) or 'events' (EventsExecutor)."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def run(node_factory, argv=None) -> int:
+    """Spin a node in the ros2/demos style; return the exit status."""
+    args = rclpy.utilities.remove_ros_args(argv if argv is not None else sys.argv)[1:]
+    p = argparse.ArgumentParser()
+    p.add_argument('--executor', choices=('single', 'events'), default='single',
+                   help='rclpy executor (events: experimental, about 5x cheaper per message)')
+    opts, _ = p.parse_known_args(args)
+    rclpy.init(args=argv)
+    node = None
+    status = 0
+    try:
+        node = node_factory()
+        executor = make_executor(opts.executor)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except StartupError as e:
+        rclpy.logging.get_logger('dcmotor_observer').fatal(str(e))
+        status = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+def main(argv=None) -> None:
+    """Entry point of ``ros2 run dcmotor_observer observer``."""
+    sys.exit(run(ObserverNode, argv))
+
+
+if __name__ == '__main__':
+    main()

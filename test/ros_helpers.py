@@ -1,0 +1,78 @@
+"""Helpers for the ROS tests: an rclpy context per test, node processes, waiting."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from typing import Callable, List
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+
+from conftest import ROOT
+from dcmotor_observer.config import load_params_file
+
+
+def overrides(config: str, **extra) -> List[Parameter]:
+    """Return parameter overrides from a config file plus keyword changes (dots as __)."""
+    vals = load_params_file(os.path.join(ROOT, 'config', config))
+    vals.update({k.replace('__', '.'): v for k, v in extra.items()})
+    return [Parameter(k, value=v) for k, v in vals.items()]
+
+
+def spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool],
+               timeout: float) -> bool:
+    """Spin until cond() holds or timeout [s] passes; return cond()."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return True
+        executor.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+def spin_for(executor: SingleThreadedExecutor, seconds: float) -> None:
+    """Spin for a while."""
+    spin_until(executor, lambda: False, seconds)
+
+
+class NodeProcess:
+    """A node run as its own process, as ``ros2 run`` would (python -m module --ros-args ...)."""
+
+    def __init__(self, module: str, *ros_args: str):
+        """Start the process; it inherits this test's ROS_DOMAIN_ID and LOCALHOST range."""
+        cmd = [sys.executable, '-m', f'dcmotor_observer.nodes.{module}', '--ros-args',
+               *ros_args]
+        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT, text=True,
+                                     env=dict(os.environ))
+
+    def stop(self) -> str:
+        """Stop with SIGINT (as Ctrl-C does) and return everything it printed."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = self.proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate()
+        return out
+
+
+def wait_for_service(client, executor, timeout=20.0) -> bool:
+    """Spin until a service client sees its server."""
+    return spin_until(executor, lambda: client.service_is_ready(), timeout)
+
+
+def call(client, request, executor, timeout=20.0):
+    """Call a service and spin until the answer comes; return it."""
+    future = client.call_async(request)
+    assert spin_until(executor, future.done, timeout), 'service call timed out'
+    return future.result()
+
+
+def init_context():
+    """Start rclpy for one test."""
+    rclpy.init()

@@ -1,0 +1,310 @@
+"""ROS tests with real rclpy nodes, topics, parameter services and processes (no mocks)."""
+
+import math
+import os
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import numpy as np
+import pytest
+from rcl_interfaces.srv import SetParameters, SetParametersAtomically
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from conftest import ROOT
+from dcmotor_observer.nodes.conversions import SENSOR_QOS, stamp_ns
+from dcmotor_observer.nodes.observer_node import ObserverNode, StartupError
+from dcmotor_observer.nodes.simulator_node import SimulatorNode
+from ros_helpers import call, NodeProcess, overrides, spin_for, spin_until, \
+    wait_for_service
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def ros(request):
+    """An rclpy context of this test's own, in a DDS domain of its own."""
+    # one domain per test (and per pytest process): parallel runs never meet
+    os.environ['ROS_DOMAIN_ID'] = str(100 + (os.getpid() + hash(request.node.name)) % 100)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    rclpy.init()
+    ex = SingleThreadedExecutor()
+    yield ex
+    ex.shutdown()
+    rclpy.try_shutdown()
+
+
+class Listener(Node):
+    """Collect the truth, the estimates and the diagnostics by stamp."""
+
+    def __init__(self):
+        """Subscribe to what the nodes publish."""
+        super().__init__('test_listener')
+        self.truth, self.estimate, self.diags = {}, {}, []
+        self.create_subscription(JointState, 'true_state',
+                                 lambda m: self.truth.__setitem__(stamp_ns(m.header.stamp),
+                                                                  m.velocity[0]), SENSOR_QOS)
+        self.create_subscription(JointState, 'estimate', self._est, SENSOR_QOS)
+        self.create_subscription(DiagnosticArray, '/diagnostics',
+                                 lambda m: self.diags.extend(m.status), 10)
+        self.estimate_msgs = []
+
+    def _est(self, m):
+        self.estimate[stamp_ns(m.header.stamp)] = m.velocity[0]
+        self.estimate_msgs.append(m)
+
+    def matched_error(self):
+        keys = sorted(set(self.truth) & set(self.estimate))
+        return (np.array(keys), np.array([self.estimate[k] - self.truth[k] for k in keys]))
+
+    def last_diag(self):
+        return next(d for d in reversed(self.diags) if 'velocity observer' in d.name)
+
+
+def _diag_values(st):
+    return {kv.key: kv.value for kv in st.values}
+
+
+def test_in_process_estimate_converges_to_the_truth(ros):
+    sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    lis = Listener()
+    for n in (sim, obs, lis):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: len(lis.estimate) > 2500, 30.0)
+    keys, err = lis.matched_error()
+    t = (keys - keys[0]) * 1e-9
+    assert abs(err[0]) > 0.5  # the observer started wrong (the motor spun at 1 rad/s)
+    assert np.sqrt(np.mean(err[t > 1.0] ** 2)) < 0.01
+    assert np.all(np.isfinite(err))
+    # nothing lost in one process: every truth sample after the first has its estimate
+    assert len(keys) >= len(lis.truth) - 3
+    for n in (sim, obs, lis):
+        n.destroy_node()
+
+
+def test_separate_processes_with_the_same_params_file(ros):
+    cfg = os.path.join(ROOT, 'config', 'series_chiasson_mehta.yaml')
+    lis = Listener()
+    ros.add_node(lis)
+    obs = NodeProcess('observer_node', '--params-file', cfg)
+    sim = None
+    try:
+        assert spin_until(ros, lambda: lis.count_publishers('estimate') > 0, 30.0)
+        sim = NodeProcess('simulator_node', '--params-file', cfg, '-p',
+                          'simulator.duration:=3.0')
+        assert spin_until(ros, lambda: len(lis.estimate) > 2500, 40.0)
+        spin_for(ros, 1.5)
+    finally:
+        out = obs.stop() + (sim.stop() if sim else '')
+    keys, err = lis.matched_error()
+    t = (keys - keys[0]) * 1e-9
+    assert np.sqrt(np.mean(err[t > 1.5] ** 2)) < 0.5, out
+    st = lis.last_diag()
+    assert 'certificate.contracting' in _diag_values(st)
+
+
+def _param_clients(node):
+    return (node.create_client(SetParameters, '/observer/set_parameters'),
+            node.create_client(SetParametersAtomically, '/observer/set_parameters_atomically'))
+
+
+def _msg(name, value):
+    return Parameter(name, value=value).to_parameter_msg()
+
+
+def test_parameter_changes_through_the_real_services(ros):
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    lis = Listener()
+    client = Node('test_param_client')
+    for n in (obs, sim, lis, client):
+        ros.add_node(n)
+    set_one, set_atomic = _param_clients(client)
+    assert wait_for_service(set_one, ros) and wait_for_service(set_atomic, ros)
+    assert spin_until(ros, lambda: len(lis.estimate) > 300, 20.0)
+
+    # gains alone while tuning is 'paper': rejected, the reason names the rule
+    r = call(set_one, SetParameters.Request(parameters=[_msg('observer.gains', [-5.0, 0.0])]),
+             ros)
+    assert not r.results[0].successful
+    assert "observer.tuning is 'paper'" in r.results[0].reason
+    # tuning and gains together, atomically, but gains that do not contract: rejected,
+    # saying which condition failed and by how much; the node keeps its old values
+    r = call(set_atomic, SetParametersAtomically.Request(parameters=[
+        _msg('observer.tuning', 'manual'), _msg('observer.gains', [-5.0, 0.0])]), ros)
+    assert not r.result.successful
+    assert 'would not contract' in r.result.reason and 'g11 > 0 (off by 5)' in r.result.reason
+    assert obs.get_parameter('observer.tuning').value == 'paper'
+    # moving both together through the invalid intermediate point: accepted
+    n_before = len(lis.estimate_msgs)
+    r = call(set_atomic, SetParametersAtomically.Request(parameters=[
+        _msg('observer.tuning', 'manual'), _msg('observer.gains', [300.0, 5.0])]), ros)
+    assert r.result.successful, r.result.reason
+    assert obs.estimator.design.gains == (300.0, 5.0)
+    assert spin_until(ros, lambda: len(lis.estimate_msgs) > n_before + 100, 20.0)
+    # no jump in the estimate across the change
+    v = np.array([m.velocity[0] for m in lis.estimate_msgs[n_before - 20:n_before + 20]])
+    assert np.max(np.abs(np.diff(v))) < 0.05
+    # a motor parameter that breaks physics: rejected by the core's rule
+    r = call(set_one, SetParameters.Request(parameters=[_msg('motor.inertia', 0.0)]), ros)
+    assert not r.results[0].successful
+    assert 'motor.inertia: 0.0 must be > 0' in r.results[0].reason
+    # the wrong type: rejected by ROS itself
+    r = call(set_one, SetParameters.Request(parameters=[_msg('motor.inertia', 1)]), ros)
+    assert not r.results[0].successful
+    # read-only after start
+    r = call(set_one, SetParameters.Request(parameters=[_msg('io.joint_name', 'x')]), ros)
+    assert not r.results[0].successful
+    for n in (obs, sim, lis, client):
+        n.destroy_node()
+
+
+def test_diagnostics_certificate_rates_and_stale(ros):
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml',
+                                                      simulator__duration=2.0))
+    lis = Listener()
+    for n in (obs, sim, lis):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: any(d.level == DiagnosticStatus.OK and 'velocity observer'
+                                       in d.name for d in lis.diags), 20.0)
+    st = next(d for d in lis.diags if d.level == DiagnosticStatus.OK)
+    v = _diag_values(st)
+    assert v['certificate.contracting'] == 'True'
+    assert float(v['certificate.log_norm [1/s]']) == pytest.approx(-2.0)
+    assert float(v['certificate.peak_factor']) == 1.0
+    eig = [float(x) for x in v['certificate.eigenvalues [1/s]'].split(',')]
+    assert eig == pytest.approx([-1000.0, -10.0, -2.0], rel=1e-3)
+    assert 900 < float(v['rate.joint_states [Hz]']) < 1100
+    # the simulation stops at 2 s: the observer must go STALE, naming the silent topic
+    assert spin_until(ros, lambda: lis.last_diag().level == DiagnosticStatus.STALE, 20.0)
+    assert 'no joint_states for' in lis.last_diag().message
+    for n in (obs, sim, lis):
+        n.destroy_node()
+
+
+def test_reset_service_reinitialises_from_the_latest_measurement(ros):
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    lis = Listener()
+    client = Node('test_reset_client')
+    for n in (obs, sim, lis, client):
+        ros.add_node(n)
+    cli = client.create_client(Trigger, '/observer/reset')
+    assert wait_for_service(cli, ros)
+    r = call(cli, Trigger.Request(), ros)
+    assert r.success and 'no measurement yet' in r.message
+    assert spin_until(ros, lambda: len(lis.estimate) > 1500, 20.0)
+    r = call(cli, Trigger.Request(), ros)
+    assert r.success and 're-initialised from the measurement' in r.message
+    assert obs.estimator.events['reset'] == 2
+    # re-initialised: the velocity estimate restarts from observer.initial_velocity = 0
+    assert obs.estimator.observer.initialized
+    for n in (obs, sim, lis, client):
+        n.destroy_node()
+
+
+def test_use_sim_time_with_clock(ros):
+    sim = SimulatorNode(parameter_overrides=overrides(
+        'ctms_pm_motor.yaml', simulator__publish_clock=True, simulator__speed=2.0))
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml') +
+                       [Parameter('use_sim_time', value=True)])
+    lis = Listener()
+    for n in (sim, obs, lis):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: len(lis.estimate) > 1000, 30.0)
+    # stamps are simulated time, from 0, not wall-clock epoch time
+    assert max(lis.estimate) < 100 * 10 ** 9
+    assert obs.get_clock().now().nanoseconds < 100 * 10 ** 9
+    # an unstamped JointState takes the node clock, which is /clock
+    pub = lis.create_publisher(JointState, 'joint_states', SENSOR_QOS)
+    msg = JointState(name=['motor_joint'], position=[0.0])
+    before = obs.estimator.accepted
+    sim._timer.cancel()  # stop the stream so only our message arrives
+    spin_for(ros, 0.3)
+    pub.publish(msg)
+    assert spin_until(ros, lambda: obs.estimator.accepted > before or
+                      sum(obs.estimator.counts.values()) > 0, 5.0)
+    for n in (sim, obs, lis):
+        n.destroy_node()
+
+
+def test_non_contracting_gains_stop_the_node_unless_allowed(ros):
+    bad = overrides('ctms_pm_motor.yaml', observer__tuning='manual',
+                    observer__gains=[-1.0, 0.0])
+    with pytest.raises(StartupError, match=r'do not contract.*g11 > 0 \(off by 1\)'):
+        ObserverNode(parameter_overrides=bad)
+    obs = ObserverNode(parameter_overrides=bad + [
+        Parameter('observer.allow_non_contracting', value=True)])
+    sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    lis = Listener()
+    for n in (obs, sim, lis):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: len(lis.estimate) > 1200 and any(
+        'velocity observer' in d.name for d in lis.diags), 20.0)
+    st = lis.last_diag()
+    assert st.level == DiagnosticStatus.WARN and 'gains do not contract' in st.message
+    for n in (obs, sim, lis):
+        n.destroy_node()
+
+
+def test_startup_refusal_as_a_process_exits_1_with_the_reason(ros):
+    p = NodeProcess('observer_node', '--params-file',
+                    os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml'), '-p',
+                    'motor.armature_resistance:=-2.0')
+    p.proc.wait(timeout=30)
+    out = p.stop()
+    assert p.proc.returncode == 1
+    assert 'motor.armature_resistance: -2.0 must be >= 0' in out
+
+
+def test_bad_messages_are_skipped_diagnosed_and_survived(ros):
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    drv = Node('test_driver')
+    lis = Listener()
+    for n in (obs, drv, lis):
+        ros.add_node(n)
+    js = drv.create_publisher(JointState, 'joint_states', SENSOR_QOS)
+    cur = drv.create_publisher(Float64, 'armature_current', SENSOR_QOS)
+    vol = drv.create_publisher(Float64, 'armature_voltage', SENSOR_QOS)
+    assert spin_until(ros, lambda: js.get_subscription_count() > 0 and
+                      cur.get_subscription_count() > 0, 20.0)
+
+    def send(k, position=0.0, current=0.1, name='motor_joint'):
+        vol.publish(Float64(data=1.0))
+        cur.publish(Float64(data=current))
+        spin_for(ros, 0.005)
+        m = JointState(name=[name], position=[position] if position is not None else [])
+        m.header.stamp.sec, m.header.stamp.nanosec = 100, k * 1_000_000
+        js.publish(m)
+        spin_for(ros, 0.01)
+
+    for k in range(1, 6):
+        send(k)
+    send(6, current=math.nan)
+    send(7, name='other_joint')
+    send(8, position=None)
+    send(9, position=math.inf)
+    send(9)  # the first usable sample at this stamp: used
+    for k in range(10, 15):
+        send(k)
+    send(14)  # a duplicate stamp
+    assert spin_until(ros, lambda: obs.published >= 10, 5.0)
+    skipped = obs.skips + obs.estimator.counts
+    assert skipped['nonfinite:armature_current'] == 1
+    assert skipped['missing_joint:motor_joint'] == 1
+    assert skipped['short_position_array'] == 1
+    assert skipped['nonfinite:position'] == 1
+    assert skipped['duplicate_stamp'] == 1
+    assert obs.published == 11  # 5 + 1 (k = 9, the first with that stamp) + 5
+    assert all(math.isfinite(m.velocity[0]) for m in lis.estimate_msgs)
+    obs.publish_diagnostics()
+    assert spin_until(ros, lambda: any('skipped.duplicate_stamp' in _diag_values(d)
+                                       for d in lis.diags), 5.0)
+    for n in (obs, drv, lis):
+        n.destroy_node()
