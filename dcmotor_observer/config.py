@@ -432,3 +432,16 @@ def load_config(path: str, node_name: Optional[str] = None) -> Config:
         return build(load_params_file(path, node_name))
     except ValueError as e:
         raise ValueError(f'{path}: {e}') from e
+
+
+def markdown_table() -> str:
+    """Return the README's parameter table, generated from :data:`SCHEMA`."""
+    rows = ['| parameter | type | default | unit | valid | runtime | meaning |',
+            '|---|---|---|---|---|---|---|']
+    names = {float: 'double', int: 'integer', bool: 'bool', str: 'string',
+             list: 'double[]'}
+    for s in SCHEMA.values():
+        default = f'`{s.default!r}`'.replace("'", '') if s.type is not str else f'`{s.default}`'
+        rows.append(f'| `{s.name}` | {names[s.type]} | {default} | {s.unit or "-"} | '
+                    f'{s.rule()} | {"yes" if s.runtime else "no"} | {s.description} |')
+    return '\n'.join(rows) + '\n'

@@ -72,3 +72,11 @@ def test_the_same_file_means_the_same_for_simulator_and_observer():
     a = load_config(config_path('field_modelica.yaml'), 'observer')
     b = load_config(config_path('field_modelica.yaml'), 'simulator')
     assert a.values == b.values
+
+
+def test_readme_parameter_table_is_the_schema():
+    from dcmotor_observer.config import markdown_table
+    readme = open(os.path.join(os.path.dirname(CONFIG), 'README.md'), encoding='utf-8').read()
+    begin, end = '<!-- parameter table: begin -->\n', '<!-- parameter table: end -->'
+    table = readme[readme.index(begin) + len(begin):readme.index(end)]
+    assert table == markdown_table()
