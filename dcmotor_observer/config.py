@@ -179,11 +179,22 @@ _SPECS = [
        runtime=False),
     _p('simulator.initial_field_current', float, 0.0, 'A', 'initial field current (field '
        'motor)', runtime=False),
+    # bag player node
+    _p('player.bag', str, '', '', 'bag to play: a rosbag2 folder or an .mcap file',
+       runtime=False),
+    _p('player.rate', float, 1.0, '', 'playback speed factor (2.0: twice as fast)', low=0.0,
+       low_open=True, runtime=False),
+    _p('player.loop', bool, False, '', 'start again at the end', runtime=False),
+    _p('player.publish_clock', bool, False, '', 'publish /clock from the log times',
+       runtime=False),
+    _p('player.wait_for_subscriber', bool, True, '', 'start only once some topic of the bag '
+       'has a subscriber', runtime=False),
 ] + _profile('simulator.voltage', 'V', 'armature voltage', 12.0) \
   + _profile('simulator.field_voltage', 'V', 'field voltage (field motor)') \
   + _profile('simulator.load', 'N*m', 'load torque')
+_NODE_ONLY = ('simulator.', 'player.')
 for _s in _SPECS:
-    object.__setattr__(_s, 'runtime', _s.runtime and not _s.name.startswith('simulator.'))
+    object.__setattr__(_s, 'runtime', _s.runtime and not _s.name.startswith(_NODE_ONLY))
 
 SCHEMA: Dict[str, ParamSpec] = {s.name: s for s in _SPECS}
 

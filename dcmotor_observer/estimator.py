@@ -217,6 +217,9 @@ class Estimator:
         sig = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in sig.items()}
         t = sig['t']
         N = len(t)
+        if N == 0:
+            return EstimateBatch(t=t, states=np.empty((0, self.design.system.n)), physical={},
+                                 index=np.empty(0, dtype=int), skipped=[], events=[])
         reasons = self.check(sig)
         skipped: List[Tuple[int, str]] = []
         events: List[Tuple[int, str]] = []

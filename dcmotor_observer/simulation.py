@@ -12,7 +12,7 @@ The simulator node steps the same :class:`PlantSimulator` in real time.
 
 from dataclasses import dataclass, field
 import math
-from typing import Callable, Dict, Optional
+from typing import Dict, Optional
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -213,17 +213,23 @@ class SimulationResult:
         np.savetxt(path, data, delimiter=',', header=','.join(cols), comments='', fmt='%.10g')
 
 
-def simulate(design: ObserverDesign, plant: Plant, x0, inputs: Dict[str, Profile],
-             load: Profile, duration: float, dt: float, sensors: SensorModel = SensorModel(),
-             limits: Limits = Limits(), known_load: bool = False,
-             transform: Optional[np.ndarray] = None,
-             on_progress: Optional[Callable[[float], None]] = None) -> SimulationResult:
-    """Simulate plant and observer for ``duration`` [s] sampled every ``dt`` [s].
+@dataclass
+class PlantRun:
+    """A simulated plant: sample times [s], states, inputs, truth and measured signals."""
 
-    The load torque reaches the observer only when ``known_load`` (a measured
-    load); otherwise it is unknown to it (and estimated if the design asks).
-    ``transform`` is the norm ||T e|| of the error ratio (default: the
-    design's certificate norm).
+    t: np.ndarray
+    X: np.ndarray
+    U: np.ndarray
+    true: Dict[str, np.ndarray]
+    measured: Dict[str, np.ndarray]
+
+
+def run_plant(plant: Plant, x0, inputs: Dict[str, Profile], load: Profile, duration: float,
+              dt: float, sensors: SensorModel = SensorModel()) -> PlantRun:
+    """Integrate the plant for ``duration`` [s], sampled every ``dt`` [s], and measure it.
+
+    ``measured`` holds what a drive publishes: the position (quantised), the currents
+    (with noise) and the applied voltages.
     """
     if not duration > 0 or not dt > 0:
         raise ValueError(f'simulate: duration {duration!r} and dt {dt!r} must be > 0')
@@ -231,12 +237,28 @@ def simulate(design: ObserverDesign, plant: Plant, x0, inputs: Dict[str, Profile
     sim = PlantSimulator(plant, x0, inputs, load, t0=0.0)
     X = np.vstack([sim.x[None], sim.advance(t[1:])]) if len(t) > 1 else sim.x[None]
     U = sim.input_values(t)
-    MZ = np.asarray(load(t), dtype=float)
     true = plant.signals(X, U)
-    true['load_torque'] = MZ
+    true['load_torque'] = np.asarray(load(t), dtype=float) * np.ones(len(t))
     rng = np.random.default_rng(sensors.seed)
-    measured = sensors.measure({k: v for k, v in true.items()
-                                if k in design.model.signals}, rng)
+    names = ('position', 'armature_current', 'field_current') + plant.input_names
+    measured = sensors.measure({k: v for k, v in true.items() if k in names}, rng)
+    return PlantRun(t, X, U, true, measured)
+
+
+def simulate(design: ObserverDesign, plant: Plant, x0, inputs: Dict[str, Profile],
+             load: Profile, duration: float, dt: float, sensors: SensorModel = SensorModel(),
+             limits: Limits = Limits(), known_load: bool = False,
+             transform: Optional[np.ndarray] = None) -> SimulationResult:
+    """Simulate plant and observer for ``duration`` [s] sampled every ``dt`` [s].
+
+    The load torque reaches the observer only when ``known_load`` (a measured
+    load); otherwise it is unknown to it (and estimated if the design asks).
+    ``transform`` is the norm ||T e|| of the error ratio (default: the
+    design's certificate norm).
+    """
+    run = run_plant(plant, x0, inputs, load, duration, dt, sensors)
+    t, X, MZ = run.t, run.X, run.true['load_torque']
+    measured = {k: v for k, v in run.measured.items() if k in design.model.signals}
     if known_load:
         measured['load_torque'] = MZ
     est = Estimator(design, limits).process({'t': t, **measured})
@@ -251,6 +273,6 @@ def simulate(design: ObserverDesign, plant: Plant, x0, inputs: Dict[str, Profile
     err = (S - est.states) @ np.asarray(transform).T
     norms = np.linalg.norm(err, axis=1)
     ratio = norms / norms[0] if len(norms) and norms[0] > 0 else np.zeros(len(norms))
-    return SimulationResult(t=t, true=true, measured=measured, estimate=est, true_states=S,
-                            error_norm_ratio=ratio, state_names=design.system.state_names,
-                            certificate=cert)
+    return SimulationResult(t=t, true=run.true, measured=measured, estimate=est,
+                            true_states=S, error_norm_ratio=ratio,
+                            state_names=design.system.state_names, certificate=cert)

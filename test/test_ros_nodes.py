@@ -173,14 +173,23 @@ def test_diagnostics_certificate_rates_and_stale(ros):
         ros.add_node(n)
     assert spin_until(ros, lambda: any(d.level == DiagnosticStatus.OK and 'velocity observer'
                                        in d.name for d in lis.diags), 20.0)
-    st = next(d for d in lis.diags if d.level == DiagnosticStatus.OK)
-    v = _diag_values(st)
+    ok = [d for d in lis.diags if d.level == DiagnosticStatus.OK]
+    v = _diag_values(ok[0])
     assert v['certificate.contracting'] == 'True'
     assert float(v['certificate.log_norm [1/s]']) == pytest.approx(-2.0)
     assert float(v['certificate.peak_factor']) == 1.0
     eig = [float(x) for x in v['certificate.eigenvalues [1/s]'].split(',')]
     assert eig == pytest.approx([-1000.0, -10.0, -2.0], rel=1e-3)
-    assert 900 < float(v['rate.joint_states [Hz]']) < 1100
+    # the rates are counts per period: summed over every period they account for every
+    # joint_states message the node received (no timing assumption)
+    assert spin_until(ros, lambda: lis.last_diag().level == DiagnosticStatus.STALE, 20.0)
+    spin_for(ros, 1.2)
+    statuses = [d for d in lis.diags if 'velocity observer' in d.name]
+    received = sum(float(_diag_values(d)['rate.joint_states [Hz]']) for d in statuses) * \
+        obs._diag_period
+    assert received == pytest.approx(obs.estimator.accepted + sum(obs.stream.counts.values()),
+                                     abs=0.5)
+    assert max(float(_diag_values(d)['rate.joint_states [Hz]']) for d in statuses) > 0
     # the simulation stops at 2 s: the observer must go STALE, naming the silent topic
     assert spin_until(ros, lambda: lis.last_diag().level == DiagnosticStatus.STALE, 20.0)
     assert 'no joint_states for' in lis.last_diag().message
@@ -295,7 +304,7 @@ def test_bad_messages_are_skipped_diagnosed_and_survived(ros):
         send(k)
     send(14)  # a duplicate stamp
     assert spin_until(ros, lambda: obs.published >= 10, 5.0)
-    skipped = obs.skips + obs.estimator.counts
+    skipped = obs.stream.counts
     assert skipped['nonfinite:armature_current'] == 1
     assert skipped['missing_joint:motor_joint'] == 1
     assert skipped['short_position_array'] == 1
@@ -307,4 +316,54 @@ def test_bad_messages_are_skipped_diagnosed_and_survived(ros):
     assert spin_until(ros, lambda: any('skipped.duplicate_stamp' in _diag_values(d)
                                        for d in lis.diags), 5.0)
     for n in (obs, drv, lis):
+        n.destroy_node()
+
+
+def test_offline_replay_equals_the_live_node_fed_by_the_player(ros, tmp_path):
+    from dcmotor_observer.nodes.player_node import PlayerNode
+    from dcmotor_observer.replay import record, replay
+    cfg = os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml')
+    bag = str(tmp_path / 'bag')
+    record(cfg, 1.0, bag, start_ns=1_700_000_000_000_000_000)
+    offline = replay(bag, str(tmp_path / 'out'), cfg, plots=False, progress=False)
+    import csv
+    with open(tmp_path / 'out' / 'replay.csv') as f:  # stamps as exact integers
+        off = {int(r['stamp_ns']): float(r['omega_hat']) for r in csv.DictReader(f)}
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    lis = Listener()
+    # played at half speed, so every sample is taken before the next arrives
+    player = PlayerNode(parameter_overrides=[Parameter('player.bag', value=bag),
+                                             Parameter('player.rate', value=0.5)])
+    for n in (obs, lis, player):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: player.done, 30.0)
+    spin_for(ros, 0.3)
+    live = lis.estimate
+    assert offline['samples_estimated'] == 1001
+    assert len(live) == 1001, obs.stream.counts
+    assert live.keys() == off.keys()
+    diff = max(abs(live[k] - off[k]) for k in off)
+    print(f'max |live - offline| = {diff:.3g} rad/s')
+    assert diff < 1e-9
+    for n in (obs, lis, player):
+        n.destroy_node()
+
+
+def test_a_looping_player_resets_the_observer(ros, tmp_path):
+    from dcmotor_observer.nodes.player_node import PlayerNode
+    from dcmotor_observer.replay import record
+    bag = str(tmp_path / 'bag')
+    record(os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml'), 0.3, bag)
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml',
+                                                     limits__backward_reset=0.2))
+    player = PlayerNode(parameter_overrides=[Parameter('player.bag', value=bag),
+                                             Parameter('player.rate', value=2.0),
+                                             Parameter('player.loop', value=True)])
+    for n in (obs, player):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: player.loops >= 2, 20.0)
+    spin_for(ros, 0.2)
+    assert obs.estimator.events['time_jump_reset'] >= 1
+    assert obs.published > 300
+    for n in (obs, player):
         n.destroy_node()

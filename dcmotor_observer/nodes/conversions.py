@@ -1,7 +1,7 @@
 """Message <-> core conversions: stamps to seconds, estimates and certificates to messages."""
 
 import math
-from typing import Dict, List, Optional
+from typing import Dict, List
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -24,40 +24,6 @@ def stamp_ns(stamp: Time) -> int:
 def to_stamp(ns: int) -> Time:
     """Return integer nanoseconds as builtin_interfaces/Time."""
     return Time(sec=int(ns // NS), nanosec=int(ns % NS))
-
-
-class TimeBase:
-    """Seconds relative to an origin, so float64 keeps nanosecond resolution.
-
-    The origin is the whole second of the first stamp seen; an epoch stamp
-    as float64 seconds would only resolve about 0.2 us. The offline replay
-    uses the same class, so both compute the same sample times.
-    """
-
-    def __init__(self):
-        """Start without an origin; the first stamp sets it."""
-        self.origin_ns: Optional[int] = None
-
-    def seconds(self, ns: int) -> float:
-        """Return ns as seconds since the origin."""
-        if self.origin_ns is None:
-            self.origin_ns = (ns // NS) * NS
-        return (ns - self.origin_ns) / NS
-
-    def ns(self, seconds: float) -> int:
-        """Return seconds since the origin as absolute nanoseconds."""
-        return int(round(seconds * NS)) + (self.origin_ns or 0)
-
-
-def joint_position(msg: JointState, joint: str):
-    """Return (position [rad], None) of ``joint`` in a JointState, or (None, reason)."""
-    try:
-        k = list(msg.name).index(joint)
-    except ValueError:
-        return None, f'missing_joint:{joint}'
-    if k >= len(msg.position):
-        return None, 'short_position_array'
-    return float(msg.position[k]), None
 
 
 def estimate_joint_state(ns: int, joint: str, physical: Dict[str, float]) -> JointState:

@@ -39,24 +39,17 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from . import params
-from .conversions import certificate_values, estimate_joint_state, joint_position, kv, \
-    LEVEL_NAMES, SENSOR_QOS, stamp_ns, TimeBase
-from ..config import build, Config, SCHEMA
-from ..estimator import Estimator, SampleAssembler
+from .conversions import certificate_values, estimate_joint_state, kv, LEVEL_NAMES, \
+    SENSOR_QOS, stamp_ns
+from ..config import build, SCHEMA
+from ..stream import SampleStream
 
 PREFIXES = ('motor.', 'observer.', 'limits.', 'io.')
-SCALAR_TOPICS = ('armature_current', 'field_current', 'armature_voltage', 'field_voltage',
-                 'load_torque')
 ESTIMATED = ('armature_current', 'field_current', 'load_torque')
 
 
 class StartupError(Exception):
     """The configuration cannot start an observer; the message says why."""
-
-
-def trigger_signals(cfg: Config):
-    """Return the signals whose message makes a sample: the position, else the current."""
-    return ('position',) if 'position' in cfg.design.model.signals else ('armature_current',)
 
 
 class ObserverNode(Node):
@@ -83,16 +76,9 @@ class ObserverNode(Node):
             self.get_logger().warn(f'running with non-contracting gains: {cert.reason}')
         self._cfg, self._cert = cfg, cert
         self._pending: Optional[tuple] = None
-        self.estimator = Estimator(cfg.design, cfg.limits)
-        self._time = TimeBase()
         self._joint = cfg['io.joint_name']
-        model = cfg.design.model
-        self._trigger = trigger_signals(cfg)
-        self.assembler = SampleAssembler(model.signals, self._trigger,
-                                         cfg.limits.stale_timeout)
-        self._last_sample: Optional[Dict[str, float]] = None
-        self._last_sample_ns = 0
-        self.skips = Counter()          # reasons found before the estimator (messages)
+        self.stream = SampleStream(cfg.design, cfg.limits, self._joint)
+        self.estimator = self.stream.estimator
         self._period_counts = Counter()
         self._period_skips = 0
         self._period_accepted = 0
@@ -100,15 +86,21 @@ class ObserverNode(Node):
         self.published = 0
 
         qos = SENSOR_QOS
+        # Held inputs are subscribed before the trigger: when both are pending, the
+        # executor takes them in this order, so a sample gets the values sent with it.
         self._topics = []
-        if 'position' in model.signals:
+        for name in self.stream.held_topics():
+            self.create_subscription(Float64, name, functools.partial(self._on_scalar, name),
+                                     qos)
+            self._topics.append(name)
+        if self.stream.trigger == ('position',):
             self.create_subscription(JointState, 'joint_states', self._on_joint_state, qos)
             self._topics.append('joint_states')
-        for name in SCALAR_TOPICS:
-            if name in model.signals or name == 'load_torque':
-                self.create_subscription(Float64, name,
-                                         functools.partial(self._on_scalar, name), qos)
-                self._topics.append(name)
+        else:
+            self.create_subscription(Float64, self.stream.trigger_topic,
+                                     functools.partial(self._on_scalar,
+                                                       self.stream.trigger_topic), qos)
+            self._topics.append(self.stream.trigger_topic)
         self._pub_velocity = self.create_publisher(Float64, 'velocity', qos)
         self._pub_estimate = self.create_publisher(JointState, 'estimate', qos)
         self._pub_scalar = {name: self.create_publisher(Float64, f'estimate/{name}', qos)
@@ -119,6 +111,7 @@ class ObserverNode(Node):
         self.create_timer(self._diag_period, self.publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
+        model = cfg.design.model
         self.get_logger().info(
             f'{model.name} observer ({cfg.motor.kind} motor, {model.equation}), '
             f'{cert.reason}; inputs: {", ".join(self._topics)}')
@@ -127,47 +120,36 @@ class ObserverNode(Node):
     def _now_s(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
-    def _skip(self, reason: str) -> None:
-        self.skips[reason] += 1
-        self._period_skips += 1
+    def _received(self, topic: str) -> int:
+        now = self.get_clock().now().nanoseconds
+        self._period_counts[topic] += 1
+        self._last_rx[topic] = now * 1e-9
+        return now
 
     def _on_joint_state(self, msg: JointState) -> None:
-        self._period_counts['joint_states'] += 1
-        self._last_rx['joint_states'] = self._now_s()
-        pos, why = joint_position(msg, self._joint)
-        if why is not None:
-            self._skip(why)
-            return
-        ns = stamp_ns(msg.header.stamp)
-        if ns == 0:  # no stamp: the node clock (sim time with use_sim_time)
-            ns = self.get_clock().now().nanoseconds
-        self._sample(ns, {'position': pos})
+        now = self._received('joint_states')
+        before = sum(self.stream.skips.values())
+        sample = self.stream.joint_state(stamp_ns(msg.header.stamp), msg.name, msg.position,
+                                         now)
+        self._handle(sample, before)
 
     def _on_scalar(self, name: str, msg: Float64) -> None:
-        now = self._now_s()
-        self._period_counts[name] += 1
-        self._last_rx[name] = now
-        if name in self._trigger:
-            self._sample(self.get_clock().now().nanoseconds, {name: float(msg.data)})
-        else:
-            self.assembler.hold(name, float(msg.data), now)
+        now = self._received(name)
+        before = sum(self.stream.skips.values())
+        self._handle(self.stream.scalar(name, msg.data, now), before)
 
-    def _sample(self, ns: int, values: Dict[str, float]) -> None:
-        sample, why = self.assembler.trigger(self._time.seconds(ns), values, self._now_s())
-        if sample is None:
-            self._skip(why)
-            return
-        self._last_sample, self._last_sample_ns = sample, ns
-        self._process(sample, ns)
+    def _handle(self, sample, skips_before: int) -> None:
+        self._period_skips += sum(self.stream.skips.values()) - skips_before
+        if sample is not None:
+            self._publish(self.stream.process([sample]), sample['stamp_ns'])
 
-    def _process(self, sample: Dict[str, float], ns: int) -> None:
-        batch = self.estimator.process({k: [v] for k, v in sample.items()})
+    def _publish(self, batch, ns: int) -> None:
         self._period_skips += len(batch.skipped)
         if len(batch.index) == 0:
             return
         phys = {k: float(v[0]) for k, v in batch.physical.items()}
         if not all(math.isfinite(v) for v in phys.values()):
-            self._skip('nonfinite_estimate')  # cannot happen: the estimator checks
+            self.stream.skips['nonfinite_estimate'] += 1  # cannot happen: the core checks
             return
         self._period_accepted += 1
         self._pub_velocity.publish(Float64(data=phys['velocity']))
@@ -178,18 +160,21 @@ class ObserverNode(Node):
         self.published += 1
 
     def _on_reset(self, request, response):
-        self.estimator.reset()
-        if self._last_sample is None:
+        last = self.stream.last_sample
+        self._publish(self.stream.reset(), last['stamp_ns'] if last else 0)
+        if last is None:
             response.success = True
             response.message = 'estimate cleared; no measurement yet: the next good sample ' \
                                'initialises it'
-            return response
-        self._process(self._last_sample, self._last_sample_ns)
-        response.success = self.estimator.observer.initialized
-        response.message = (f're-initialised from the measurement at t = '
-                            f'{self._last_sample_ns * 1e-9:.9f} s' if response.success else
-                            'estimate cleared; the latest measurement was not usable ('
-                            f'{self.estimator.last_skip}): the next good sample initialises it')
+        elif self.estimator.observer.initialized:
+            response.success = True
+            response.message = (f're-initialised from the measurement at t = '
+                                f'{last["stamp_ns"] * 1e-9:.9f} s')
+        else:
+            response.success = False
+            response.message = ('estimate cleared; the latest measurement was not usable ('
+                                f'{self.estimator.last_skip}): the next good sample '
+                                'initialises it')
         return response
 
     # ------------------------------------------------------------- parameters
@@ -219,7 +204,7 @@ class ObserverNode(Node):
         self._pending = None
         self.estimator.set_design(self._cfg.design)
         self.estimator.limits = self._cfg.limits
-        self.assembler.stale_timeout = self._cfg.limits.stale_timeout
+        self.stream.assembler.stale_timeout = self._cfg.limits.stale_timeout
         self.get_logger().info(f'parameters changed ({", ".join(p.name for p in changes)}): '
                                f'{self._cert.reason}')
 
@@ -237,14 +222,14 @@ class ObserverNode(Node):
             values.append(kv(f'age.{topic} [s]', age))
         values.append(kv('samples.accepted', self.estimator.accepted))
         values.append(kv('samples.published', self.published))
-        skipped = self.skips + self.estimator.counts
+        skipped = self.stream.counts
         for reason, n in sorted(skipped.items()):
             values.append(kv(f'skipped.{reason}', n))
         for event, n in sorted(self.estimator.events.items()):
             values.append(kv(f'events.{event}', n))
         values.append(kv('skipped_last_period', self._period_skips))
         st.values = values
-        trigger_topic = 'joint_states' if self._trigger == ('position',) else self._trigger[0]
+        trigger_topic = self.stream.trigger_topic
         silent = now - self._last_rx.get(trigger_topic, -math.inf)
         stale = self._cfg.limits.stale_timeout
         missing = [t for t in self._topics if t != 'load_torque' and
@@ -257,8 +242,8 @@ class ObserverNode(Node):
                 st.message += f'; silent inputs: {", ".join(missing)}'
         elif self._period_counts[trigger_topic] and not self._period_accepted:
             st.level = DiagnosticStatus.ERROR
-            last = max(skipped.items(), key=lambda kv_: kv_[1])[0] if skipped else '?'
-            st.message = f'inputs arrive but no sample was usable (most often: {last})'
+            st.message = f'inputs arrive but no sample was usable (most often: ' \
+                         f'{self._most_skipped()})'
         elif not self._cert.contracting or missing or self._period_skips:
             st.level = DiagnosticStatus.WARN
             parts = []
@@ -269,7 +254,7 @@ class ObserverNode(Node):
                 parts.append(f'silent inputs: {", ".join(missing)}')
             if self._period_skips:
                 parts.append(f'{self._period_skips} samples skipped '
-                             f'(last: {self.estimator.last_skip or self._last_skip_reason()})')
+                             f'(most often: {self._most_skipped()})')
             st.message = '; '.join(parts)
         else:
             st.level = DiagnosticStatus.OK
@@ -278,8 +263,9 @@ class ObserverNode(Node):
         st.message = f'{LEVEL_NAMES[st.level]}: {st.message}'
         return st
 
-    def _last_skip_reason(self) -> str:
-        return max(self.skips.items(), key=lambda kv_: kv_[1])[0] if self.skips else '?'
+    def _most_skipped(self) -> str:
+        counts = self.stream.counts
+        return max(counts.items(), key=lambda kv_: kv_[1])[0] if counts else '?'
 
     def publish_diagnostics(self) -> None:
         """Publish /diagnostics and start a new counting period."""
