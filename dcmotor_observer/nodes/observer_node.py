@@ -244,6 +244,8 @@ class ObserverNode(Node):
             st.level = DiagnosticStatus.ERROR
             st.message = f'inputs arrive but no sample was usable (most often: ' \
                          f'{self._most_skipped()})'
+            if missing:
+                st.message += f'; silent inputs: {", ".join(missing)}'
         elif not self._cert.contracting or missing or self._period_skips:
             st.level = DiagnosticStatus.WARN
             parts = []

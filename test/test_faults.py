@@ -1,0 +1,124 @@
+"""Faults on a live node: silent inputs, bursts, a restarted simulator, a switch to sim time."""
+
+import os
+
+from diagnostic_msgs.msg import DiagnosticStatus
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+
+from conftest import ROOT
+from dcmotor_observer.nodes.conversions import SENSOR_QOS
+from dcmotor_observer.nodes.observer_node import ObserverNode
+from dcmotor_observer.nodes.simulator_node import SimulatorNode
+from ros_helpers import NodeProcess, overrides, spin_for, spin_until
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture
+def ros(request):
+    """An rclpy context in a DDS domain of this test's own."""
+    os.environ['ROS_DOMAIN_ID'] = str(100 + (os.getpid() + hash(request.node.name)) % 100)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    rclpy.init()
+    ex = SingleThreadedExecutor()
+    yield ex
+    ex.shutdown()
+    rclpy.try_shutdown()
+
+
+def _js(k, position=0.0):
+    m = JointState(name=['motor_joint'], position=[position])
+    m.header.stamp.sec, m.header.stamp.nanosec = 50 + k // 1000, (k % 1000) * 1_000_000
+    return m
+
+
+def test_a_missing_input_topic_is_named_in_diagnostics(ros):
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    drv = Node('test_driver')
+    for n in (obs, drv):
+        ros.add_node(n)
+    js = drv.create_publisher(JointState, 'joint_states', SENSOR_QOS)
+    volt = drv.create_publisher(Float64, 'armature_voltage', SENSOR_QOS)
+    assert spin_until(ros, lambda: js.get_subscription_count() > 0, 20.0)
+    for k in range(50):  # positions and voltages, but the current never comes
+        volt.publish(Float64(data=1.0))
+        js.publish(_js(k))
+        spin_for(ros, 0.002)
+    st = obs.diagnostic_status()
+    assert st.level == DiagnosticStatus.ERROR
+    assert 'waiting_for:armature_current' in st.message
+    assert 'silent inputs: armature_current' in st.message
+    assert obs.published == 0
+    for n in (obs, drv):
+        n.destroy_node()
+
+
+def test_a_burst_of_samples_is_taken_whole(ros):
+    """500 samples published at once, before the node runs: none may be lost."""
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    drv = Node('test_driver')
+    for n in (obs, drv):
+        ros.add_node(n)
+    js = drv.create_publisher(JointState, 'joint_states', SENSOR_QOS)
+    cur = drv.create_publisher(Float64, 'armature_current', SENSOR_QOS)
+    volt = drv.create_publisher(Float64, 'armature_voltage', SENSOR_QOS)
+    assert spin_until(ros, lambda: js.get_subscription_count() > 0 and
+                      cur.get_subscription_count() > 0 and
+                      volt.get_subscription_count() > 0, 20.0)
+    spin_for(ros, 0.5)
+    for k in range(500):
+        volt.publish(Float64(data=1.0))
+        cur.publish(Float64(data=0.1))
+        js.publish(_js(k, 0.001 * k))
+    assert spin_until(ros, lambda: obs.published == 500, 20.0), dict(obs.stream.counts)
+    for n in (obs, drv):
+        n.destroy_node()
+
+
+def test_simulator_killed_and_restarted_the_observer_recovers(ros):
+    cfg = os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml')
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml',
+                                                     limits__max_gap=0.3))
+    ros.add_node(obs)
+    sim = NodeProcess('simulator_node', '--params-file', cfg)
+    try:
+        assert spin_until(ros, lambda: obs.published > 500, 30.0)
+        sim.stop()  # killed (SIGINT) mid-run
+        spin_for(ros, 1.0)
+        assert obs.diagnostic_status().level == DiagnosticStatus.STALE
+        before = obs.published
+        sim = NodeProcess('simulator_node', '--params-file', cfg)
+        assert spin_until(ros, lambda: obs.published > before + 500, 30.0)
+    finally:
+        sim.stop()
+    # the restarted simulator's time began anew: a jump the observer re-initialised on
+    ev = obs.estimator.events
+    assert ev['gap_reinit'] + ev['time_jump_reset'] >= 1
+    assert obs.diagnostic_status().level != DiagnosticStatus.ERROR
+    obs.destroy_node()
+
+
+def test_clock_switching_to_sim_time(ros):
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    wall = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    for n in (obs, wall):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: obs.published > 300, 20.0)
+    ros.remove_node(wall)
+    wall.destroy_node()
+    # now a simulator on sim time (/clock from 0) and the observer told to follow it
+    obs.set_parameters([rclpy.parameter.Parameter('use_sim_time', value=True)])
+    simt = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml',
+                                                       simulator__publish_clock=True))
+    ros.add_node(simt)
+    before = obs.published
+    assert spin_until(ros, lambda: obs.published > before + 300, 20.0)
+    assert obs.estimator.events['time_jump_reset'] >= 1  # stamps went from epoch to ~0
+    assert obs.get_clock().now().nanoseconds < 100 * 10 ** 9  # the node clock is /clock
+    for n in (obs, simt):
+        n.destroy_node()
