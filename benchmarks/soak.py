@@ -20,10 +20,9 @@ import time
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402, I100
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CONFIG = os.path.join(os.path.dirname(HERE), 'config', 'ctms_pm_motor.yaml')
