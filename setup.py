@@ -26,7 +26,7 @@ setup(
     description='Contraction-tuned output-injection velocity observers for DC motors',
     license='Apache-2.0',
     extras_require={'test': ['pytest', 'hypothesis', 'rosbags', 'flake8', 'flake8-quotes',
-                             'pydocstyle']},
+                             'pydocstyle', 'control', 'filterpy']},
     entry_points={
         'console_scripts': [
             'observer = dcmotor_observer.nodes.observer_node:main',
