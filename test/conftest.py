@@ -30,3 +30,18 @@ def ctms():
     """Return the CTMS permanent-magnet motor's Config."""
     from dcmotor_observer.config import load_config
     return load_config(config_path('ctms_pm_motor.yaml'))
+
+
+@pytest.fixture
+def ros(request):
+    """An rclpy context and executor of this test's own, in a DDS domain of its own."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    # one domain per test (and per pytest process): parallel runs never meet
+    os.environ['ROS_DOMAIN_ID'] = str(100 + (os.getpid() + hash(request.node.name)) % 100)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    rclpy.init()
+    ex = SingleThreadedExecutor()
+    yield ex
+    ex.shutdown()
+    rclpy.try_shutdown()

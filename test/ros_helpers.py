@@ -7,7 +7,6 @@ import sys
 import time
 from typing import Callable, List
 
-import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
@@ -71,8 +70,3 @@ def call(client, request, executor, timeout=20.0):
     future = client.call_async(request)
     assert spin_until(executor, future.done, timeout), 'service call timed out'
     return future.result()
-
-
-def init_context():
-    """Start rclpy for one test."""
-    rclpy.init()

@@ -5,7 +5,6 @@ import os
 from diagnostic_msgs.msg import DiagnosticStatus
 import pytest
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
@@ -17,18 +16,6 @@ from dcmotor_observer.nodes.simulator_node import SimulatorNode
 from ros_helpers import NodeProcess, overrides, spin_for, spin_until
 
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture
-def ros(request):
-    """An rclpy context in a DDS domain of this test's own."""
-    os.environ['ROS_DOMAIN_ID'] = str(100 + (os.getpid() + hash(request.node.name)) % 100)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    rclpy.init()
-    ex = SingleThreadedExecutor()
-    yield ex
-    ex.shutdown()
-    rclpy.try_shutdown()
 
 
 def _js(k, position=0.0):

@@ -7,8 +7,6 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
 from rcl_interfaces.srv import SetParameters, SetParametersAtomically
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
@@ -23,19 +21,6 @@ from ros_helpers import call, NodeProcess, overrides, spin_for, spin_until, \
     wait_for_service
 
 pytestmark = pytest.mark.ros
-
-
-@pytest.fixture
-def ros(request):
-    """An rclpy context of this test's own, in a DDS domain of its own."""
-    # one domain per test (and per pytest process): parallel runs never meet
-    os.environ['ROS_DOMAIN_ID'] = str(100 + (os.getpid() + hash(request.node.name)) % 100)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    rclpy.init()
-    ex = SingleThreadedExecutor()
-    yield ex
-    ex.shutdown()
-    rclpy.try_shutdown()
 
 
 class Listener(Node):
