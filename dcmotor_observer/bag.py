@@ -17,9 +17,10 @@ what could be read and a warning; times that go backwards are counted.
 from dataclasses import dataclass, field
 import glob
 import os
-from typing import Callable, Dict, Iterator, List, Optional
+from typing import Callable, Dict, Iterator, List, Optional, Tuple
 
 from mcap.exceptions import McapError
+from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer as McapWriter
@@ -207,34 +208,36 @@ class ReadReport:
     end_ns: Optional[int] = None
 
 
-bag_custom_data: Dict[str, Dict[str, str]] = {}
+def bag_layout(path: str) -> Tuple[List[str], Dict[str, str]]:
+    """Return a bag's MCAP files and the custom_data of its metadata.yaml.
 
-
-def bag_files(path: str) -> List[str]:
-    """Return the MCAP files of a bag folder (by metadata.yaml, else *.mcap) or a lone file."""
+    The files are those metadata.yaml lists, else every *.mcap of the folder; a lone
+    .mcap file is its own bag.
+    """
     if os.path.isfile(path):
-        return [path]
+        return [path], {}
     if not os.path.isdir(path):
         raise ValueError(f'bag: {path} is neither a bag folder nor an .mcap file')
     meta = os.path.join(path, 'metadata.yaml')
+    custom: Dict[str, str] = {}
     if os.path.exists(meta):
         try:
             with open(meta, encoding='utf-8') as f:
                 info = (yaml.safe_load(f) or {}).get('rosbag2_bagfile_information', {})
-            files = [os.path.join(path, p) for p in info.get('relative_file_paths', [])]
-            if info.get('storage_identifier', 'mcap') != 'mcap':
-                raise ValueError(f'bag: {path} uses storage '
-                                 f'{info.get("storage_identifier")!r}; only mcap is read')
-            existing = [p for p in files if os.path.exists(p)]
-            bag_custom_data[os.path.abspath(path)] = dict(info.get('custom_data') or {})
-            if existing:
-                return existing
         except yaml.YAMLError:
-            pass  # a damaged metadata.yaml: fall back to the files themselves
+            info = {}  # a damaged metadata.yaml: fall back to the files themselves
+        if info.get('storage_identifier', 'mcap') != 'mcap':
+            raise ValueError(f'bag: {path} uses storage {info.get("storage_identifier")!r}; '
+                             'only mcap is read')
+        custom = dict(info.get('custom_data') or {})
+        files = [os.path.join(path, p) for p in info.get('relative_file_paths', [])]
+        existing = [p for p in files if os.path.exists(p)]
+        if existing:
+            return existing, custom
     files = sorted(glob.glob(os.path.join(path, '*.mcap')))
     if not files:
         raise ValueError(f'bag: {path} holds no .mcap file')
-    return files
+    return files, custom
 
 
 class BagReader:
@@ -247,9 +250,8 @@ class BagReader:
     def __init__(self, path: str):
         """Open a bag folder or a lone .mcap file."""
         self.path = path
-        self.files = bag_files(path)
-        custom = bag_custom_data.get(os.path.abspath(path), {})
-        self.report = ReadReport(custom_data=dict(custom))
+        self.files, custom = bag_layout(path)
+        self.report = ReadReport(custom_data=custom)
         self.size = sum(os.path.getsize(f) for f in self.files)
 
     def messages(self, topics: Optional[List[str]] = None,
@@ -313,6 +315,32 @@ class BagReader:
                 '(unsorted bag); they are used in file order')
         if progress is not None:
             progress(self.size, self.size)
+
+    def topics(self) -> Dict[str, str]:
+        """Return {topic: type} from the files' summaries (a damaged file: by reading it)."""
+        damaged = False
+        for path in self.files:
+            summary = None
+            try:
+                with open(path, 'rb') as f:
+                    reader = make_reader(f)
+                    summary = reader.get_summary()
+                    if summary is not None:
+                        for ch in summary.channels.values():
+                            sch = summary.schemas.get(ch.schema_id)
+                            self.report.types[ch.topic] = sch.name if sch else '?'
+                        for m in reader.iter_metadata():
+                            if m.name == 'dcmotor_observer':
+                                self.report.custom_data.update(m.metadata)
+            except Exception:  # no usable summary: a truncated or corrupt file
+                summary = None
+            damaged = damaged or summary is None
+        if damaged:  # learn the channels by reading through; the real pass warns
+            for _ in self.messages(topics=[]):
+                pass
+            self.report.warnings.clear()
+            self.report.backwards = 0
+        return dict(self.report.types)
 
     @staticmethod
     def _decoder(schema: Optional[Schema]) -> Callable:

@@ -163,7 +163,7 @@ class Estimator:
         same_size = (design.model.name == self.design.model.name and
                      design.system.n == self.design.system.n)
         if same_size:
-            self.observer.set_gain(design.G, design.system)
+            self.observer.set_gain(design.G, design.system, design.x0_default())
             self.design = design
             self._set_guards(design)
         else:

@@ -84,8 +84,9 @@ class Observer:
         """Return whether an estimate exists."""
         return self.x is not None
 
-    def set_gain(self, G: np.ndarray, system: Optional[OutputInjectionSystem] = None) -> None:
-        """Swap the gain (and the system, same size), keeping the estimate.
+    def set_gain(self, G: np.ndarray, system: Optional[OutputInjectionSystem] = None,
+                 x0_default: Optional[np.ndarray] = None) -> None:
+        """Swap the gain (and the system, same size; the initial guess), keeping the estimate.
 
         It applies from the next sample on: the held injection w of the last
         sample is rebuilt with the new G, so the estimate does not jump.
@@ -95,6 +96,8 @@ class Observer:
                 raise ValueError('system: a new system must keep the numbers of states '
                                  'and outputs')
             self.system = system
+        if x0_default is not None:
+            self._x0_default = np.asarray(x0_default, dtype=float).copy()
         G = np.asarray(G, dtype=float)
         self.M = self.system.error_matrix(G)
         self.G = G

@@ -2,8 +2,7 @@
 
 For a simulated or replayed run: the velocity and its estimate (Fig. 3, 8,
 12), each observer state and its estimate (Fig. 4-5, 9-10, 13-14), and the
-error norm over the initial error norm (Fig. 6, 11, 15); plus Fig. 1, the
-trajectory norm of the motivating matrix (6).
+error norm over the initial error norm (Fig. 6, 11, 15).
 """
 
 import os
@@ -90,12 +89,3 @@ def overview(path: str, table: Dict[str, np.ndarray], motor: str) -> str:
     for ax in axes:
         ax.grid(True, alpha=0.3)
     return _save(fig, path)
-
-
-def figure1(path: str, M: np.ndarray, x0: np.ndarray, horizon: float = 5.0) -> str:
-    """Fig. 1: ||x(t)|| for x' = M x, x(0) = x0 (the paper uses matrix (6))."""
-    from scipy.linalg import expm
-    t = np.linspace(0.0, horizon, 1001)
-    norms = [np.linalg.norm(expm(M * tk) @ x0) for tk in t]
-    return series_plot(path, t, {'||x(t)||': np.array(norms)}, '||x(t)||',
-                       'Fig. 1: trajectory norm of matrix (6), x(0) = [0 0 0 1]')

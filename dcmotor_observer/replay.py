@@ -17,6 +17,7 @@ plot keeps at most ``PLOT_POINTS`` points.
 import io
 import math
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -92,14 +93,6 @@ def _match_topics(reader: BagReader, needed: List[str], joint_topic: str) -> Dic
     return out
 
 
-def _scan_types(reader: BagReader) -> None:
-    """Learn the bag's topics and types (reads channel records; stops at the first message)."""
-    for _ in reader.messages(topics=[]):
-        break
-    reader.report = type(reader.report)(custom_data=reader.report.custom_data,
-                                        types=reader.report.types)
-
-
 class _Progress:
     def __init__(self, enabled: bool):
         self.enabled = enabled
@@ -123,7 +116,7 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
            progress: bool = True) -> dict:
     """Run the observer over a bag; write estimates (bag, CSV, plot); return the summary."""
     reader = BagReader(bag)
-    _scan_types(reader)
+    reader.topics()
     if config is None and CONFIG_KEY in reader.report.custom_data:
         with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as f:
             f.write(reader.report.custom_data[CONFIG_KEY])
@@ -144,7 +137,6 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
     os.makedirs(out, exist_ok=True)
     est_bag = os.path.join(out, 'estimates')
     if os.path.exists(est_bag):
-        import shutil
         shutil.rmtree(est_bag)
     writer = BagWriter(est_bag)
     csv = open(os.path.join(out, 'replay.csv'), 'w', encoding='utf-8')

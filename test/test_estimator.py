@@ -130,3 +130,13 @@ def test_property_fuzzed_samples_never_give_nonfinite_and_lose_nothing(p, n, dat
         assert np.all(np.isfinite(v))
     # every sample is accounted for exactly once
     assert sorted(list(r.index) + [k for k, _ in r.skipped]) == list(range(n))
+
+
+def test_a_design_change_applies_to_the_next_initialisation_too():
+    from dataclasses import replace
+    e = _est()
+    e.process(_sig())
+    e.set_design(replace(e.design, initial_velocity=5.0))
+    e.reset()
+    r = e.process(_sig() | {'t': np.arange(10) * 1e-3 + 1.0})
+    assert r.physical['velocity'][0] == 5.0
