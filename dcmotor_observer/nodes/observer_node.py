@@ -41,15 +41,12 @@ from std_srvs.srv import Trigger
 from . import params
 from .conversions import certificate_values, estimate_joint_state, kv, LEVEL_NAMES, \
     SENSOR_QOS, stamp_ns
+from .params import StartupError
 from ..config import build, SCHEMA
 from ..stream import SampleStream
 
 PREFIXES = ('motor.', 'observer.', 'limits.', 'io.')
 ESTIMATED = ('armature_current', 'field_current', 'load_torque')
-
-
-class StartupError(Exception):
-    """The configuration cannot start an observer; the message says why."""
 
 
 class ObserverNode(Node):
@@ -58,15 +55,8 @@ class ObserverNode(Node):
     def __init__(self, node_name: str = 'observer', **kwargs):
         """Declare the parameters, check the gains, and wire the topics."""
         super().__init__(node_name, **kwargs)
-        try:
-            params.declare(self, PREFIXES)
-        except ValueError as e:
-            raise StartupError(f'bad parameters: {e}') from e
+        cfg = params.load(self, PREFIXES)
         self._values = params.values(self, PREFIXES)
-        try:
-            cfg = build(self._values)
-        except ValueError as e:
-            raise StartupError(f'bad parameters: {e}') from e
         cert = cfg.design.certificate()
         if not cert.contracting and not cfg['observer.allow_non_contracting']:
             raise StartupError(

@@ -15,7 +15,12 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..config import ParamSpec, SCHEMA
+from ..config import build, Config, ParamSpec, SCHEMA
+
+
+class StartupError(Exception):
+    """The parameters cannot start the node; the message says why."""
+
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING,
@@ -87,3 +92,12 @@ def as_python(p: Parameter) -> Any:
     if p.type_ == Parameter.Type.DOUBLE_ARRAY:
         return [float(x) for x in v]
     return v
+
+
+def load(node: Node, prefixes: Iterable[str], observer: bool = True) -> Config:
+    """Declare the node's parameters and build its Config; StartupError names the field."""
+    try:
+        declare(node, prefixes)
+        return build(values(node, prefixes), observer=observer)
+    except ValueError as e:
+        raise StartupError(f'bad parameters: {e}') from e

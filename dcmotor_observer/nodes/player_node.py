@@ -17,9 +17,9 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from . import params
 from .conversions import SENSOR_QOS, to_stamp
-from .observer_node import run, StartupError
+from .observer_node import run
+from .params import StartupError
 from ..bag import BagReader
-from ..config import build
 
 PREFIXES = ('player.',)
 
@@ -36,9 +36,8 @@ class PlayerNode(Node):
     def __init__(self, node_name: str = 'player', **kwargs):
         """Open the bag and set up one publisher per topic."""
         super().__init__(node_name, **kwargs)
+        cfg = params.load(self, PREFIXES, observer=False)
         try:
-            params.declare(self, PREFIXES)
-            cfg = build(params.values(self, PREFIXES), observer=False)
             if not cfg['player.bag']:
                 raise ValueError("player.bag: '' must name a bag folder or an .mcap file")
             self.reader = BagReader(cfg['player.bag'])

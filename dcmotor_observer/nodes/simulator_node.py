@@ -29,8 +29,8 @@ from std_msgs.msg import Float64
 
 from . import params
 from .conversions import NS, SENSOR_QOS, to_stamp
-from .observer_node import run, StartupError
-from ..config import build
+from .observer_node import run
+from .params import StartupError
 from ..simulation import PlantSimulator
 
 PREFIXES = ('motor.', 'simulator.', 'io.')
@@ -42,12 +42,8 @@ class SimulatorNode(Node):
     def __init__(self, node_name: str = 'simulator', **kwargs):
         """Declare the parameters and start the plant at its initial state."""
         super().__init__(node_name, **kwargs)
+        cfg = params.load(self, PREFIXES, observer=False)
         try:
-            params.declare(self, PREFIXES)
-        except ValueError as e:
-            raise StartupError(f'bad parameters: {e}') from e
-        try:
-            cfg = build(params.values(self, PREFIXES), observer=False)
             self.sim = PlantSimulator(cfg.plant(), cfg.plant_initial_state(),
                                       cfg.plant_inputs(), cfg.profile('simulator.load'))
             self.sensors = cfg.sensors()
