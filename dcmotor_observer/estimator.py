@@ -191,6 +191,8 @@ class Estimator:
         bad = np.zeros(N, dtype=bool)
 
         def mark(mask, reason):
+            if not mask.any():  # the usual case: nothing to mark
+                return
             for k in np.flatnonzero(mask & ~bad):
                 reasons[k] = reason
             bad[:] |= mask

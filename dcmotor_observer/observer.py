@@ -125,6 +125,17 @@ class Observer:
         """
         ns = np.rint(dts * 1e9)
         dts = np.where(ns >= 1, ns * 1e-9, dts)
+        if len(dts) == 1:  # the live path: one sample, usually a cached dt
+            d = float(dts[0])
+            if d not in self._cache:
+                Phi, Gp, Gc = foh_matrices(self.M, dts)
+                self._cache[d] = (Phi[0], Gp[0], Gc[0])
+                while len(self._cache) > self._cache_size:
+                    self._cache.popitem(last=False)
+            else:
+                self._cache.move_to_end(d)
+            m = self._cache[d]
+            return m[0][None], m[1][None], m[2][None], np.zeros(1, dtype=int)
         uniq, inverse = np.unique(dts, return_inverse=True)
         missing = [d for d in uniq.tolist() if d not in self._cache]
         if missing:
