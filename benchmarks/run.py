@@ -199,9 +199,16 @@ def accuracy(quick: bool) -> list:
                                      'cutoff_hz': best[1]}
             import control
             eig = np.linalg.eigvals(paper.error_matrix)
-            # place() needs distinct eigenvalues: spread a repeated one by 1 %
-            eig = sorted(eig, key=abs)
-            eig = np.array([e * (1 + 0.01 * k) for k, e in enumerate(eig)])
+            # place() needs distinct eigenvalues: spread a repeated real one by 1 %
+            # (complex ones are distinct conjugate pairs, kept as they are)
+            spread = []
+            for e in eig:
+                while any(abs(e - f) < 1e-6 * max(abs(e), 1.0) for f in spread):
+                    e = e * 1.01 if abs(e.imag) < 1e-12 else e
+                    if abs(e.imag) >= 1e-12:
+                        break
+                spread.append(e)
+            eig = np.array(spread)
             G = control.place(paper.system.A.T, paper.system.C.T, eig).T
             w_hat, S_hat = _linear_observer(paper, G, run)
             res['luenberger'] = _metrics(run.t, w_hat, truth, S_hat, S_true)
