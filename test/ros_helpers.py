@@ -8,10 +8,12 @@ import time
 from typing import Callable, List
 
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from conftest import ROOT
 from dcmotor_observer.config import load_params_file
+from dcmotor_observer.nodes.conversions import SENSOR_QOS
 
 
 def overrides(config: str, **extra) -> List[Parameter]:
@@ -70,3 +72,16 @@ def call(client, request, executor, timeout=20.0):
     future = client.call_async(request)
     assert spin_until(executor, future.done, timeout), 'service call timed out'
     return future.result()
+
+
+def driver(executor, topics) -> dict:
+    """Return publishers {topic: publisher} of a test node, once each one is matched.
+
+    topics maps a topic name to its message type; the node joins the executor.
+    """
+    node = Node('test_driver')
+    executor.add_node(node)
+    pubs = {t: node.create_publisher(cls, t, SENSOR_QOS) for t, cls in topics.items()}
+    assert spin_until(executor, lambda: all(p.get_subscription_count() for p in
+                                            pubs.values()), 20.0), 'no subscriber matched'
+    return pubs

@@ -5,15 +5,13 @@ import os
 from diagnostic_msgs.msg import DiagnosticStatus
 import pytest
 import rclpy
-from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 
 from conftest import ROOT
-from dcmotor_observer.nodes.conversions import SENSOR_QOS
 from dcmotor_observer.nodes.observer_node import ObserverNode
 from dcmotor_observer.nodes.simulator_node import SimulatorNode
-from ros_helpers import NodeProcess, overrides, spin_for, spin_until
+from ros_helpers import driver, NodeProcess, overrides, spin_for, spin_until
 
 pytestmark = pytest.mark.ros
 
@@ -26,12 +24,9 @@ def _js(k, position=0.0):
 
 def test_a_missing_input_topic_is_named_in_diagnostics(ros):
     obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
-    drv = Node('test_driver')
-    for n in (obs, drv):
-        ros.add_node(n)
-    js = drv.create_publisher(JointState, 'joint_states', SENSOR_QOS)
-    volt = drv.create_publisher(Float64, 'armature_voltage', SENSOR_QOS)
-    assert spin_until(ros, lambda: js.get_subscription_count() > 0, 20.0)
+    ros.add_node(obs)
+    pubs = driver(ros, {'joint_states': JointState, 'armature_voltage': Float64})
+    js, volt = pubs['joint_states'], pubs['armature_voltage']
     for k in range(50):  # positions and voltages, but the current never comes
         volt.publish(Float64(data=1.0))
         js.publish(_js(k))
@@ -41,30 +36,23 @@ def test_a_missing_input_topic_is_named_in_diagnostics(ros):
     assert 'waiting_for:armature_current' in st.message
     assert 'silent inputs: armature_current' in st.message
     assert obs.published == 0
-    for n in (obs, drv):
-        n.destroy_node()
+    obs.destroy_node()
 
 
 def test_a_burst_of_samples_is_taken_whole(ros):
     """500 samples published at once, before the node runs: none may be lost."""
     obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
-    drv = Node('test_driver')
-    for n in (obs, drv):
-        ros.add_node(n)
-    js = drv.create_publisher(JointState, 'joint_states', SENSOR_QOS)
-    cur = drv.create_publisher(Float64, 'armature_current', SENSOR_QOS)
-    volt = drv.create_publisher(Float64, 'armature_voltage', SENSOR_QOS)
-    assert spin_until(ros, lambda: js.get_subscription_count() > 0 and
-                      cur.get_subscription_count() > 0 and
-                      volt.get_subscription_count() > 0, 20.0)
+    ros.add_node(obs)
+    pubs = driver(ros, {'joint_states': JointState, 'armature_current': Float64,
+                        'armature_voltage': Float64})
+    js, cur, volt = pubs['joint_states'], pubs['armature_current'], pubs['armature_voltage']
     spin_for(ros, 0.5)
     for k in range(500):
         volt.publish(Float64(data=1.0))
         cur.publish(Float64(data=0.1))
         js.publish(_js(k, 0.001 * k))
     assert spin_until(ros, lambda: obs.published == 500, 20.0), dict(obs.stream.counts)
-    for n in (obs, drv):
-        n.destroy_node()
+    obs.destroy_node()
 
 
 def test_simulator_killed_and_restarted_the_observer_recovers(ros):

@@ -17,7 +17,7 @@ from conftest import ROOT
 from dcmotor_observer.nodes.conversions import SENSOR_QOS, stamp_ns
 from dcmotor_observer.nodes.observer_node import ObserverNode, StartupError
 from dcmotor_observer.nodes.simulator_node import SimulatorNode
-from ros_helpers import call, NodeProcess, overrides, spin_for, spin_until, \
+from ros_helpers import call, driver, NodeProcess, overrides, spin_for, spin_until, \
     wait_for_service
 
 pytestmark = pytest.mark.ros
@@ -259,15 +259,12 @@ def test_startup_refusal_as_a_process_exits_1_with_the_reason(ros):
 
 def test_bad_messages_are_skipped_diagnosed_and_survived(ros):
     obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
-    drv = Node('test_driver')
     lis = Listener()
-    for n in (obs, drv, lis):
+    for n in (obs, lis):
         ros.add_node(n)
-    js = drv.create_publisher(JointState, 'joint_states', SENSOR_QOS)
-    cur = drv.create_publisher(Float64, 'armature_current', SENSOR_QOS)
-    vol = drv.create_publisher(Float64, 'armature_voltage', SENSOR_QOS)
-    assert spin_until(ros, lambda: js.get_subscription_count() > 0 and
-                      cur.get_subscription_count() > 0, 20.0)
+    pubs = driver(ros, {'joint_states': JointState, 'armature_current': Float64,
+                        'armature_voltage': Float64})
+    js, cur, vol = pubs['joint_states'], pubs['armature_current'], pubs['armature_voltage']
 
     def send(k, position=0.0, current=0.1, name='motor_joint'):
         vol.publish(Float64(data=1.0))
@@ -300,7 +297,7 @@ def test_bad_messages_are_skipped_diagnosed_and_survived(ros):
     obs.publish_diagnostics()
     assert spin_until(ros, lambda: any('skipped.duplicate_stamp' in _diag_values(d)
                                        for d in lis.diags), 5.0)
-    for n in (obs, drv, lis):
+    for n in (obs, lis):
         n.destroy_node()
 
 
