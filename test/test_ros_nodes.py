@@ -80,14 +80,17 @@ def test_separate_processes_with_the_same_params_file(ros):
     sim = None
     try:
         assert spin_until(ros, lambda: lis.count_publishers('estimate') > 0, 30.0)
+        # 250 Hz: this test is about processes and one params file, not throughput; at
+        # 1 kHz the in-test listener can fall behind on a loaded 2-core machine
         sim = NodeProcess('simulator_node', '--params-file', cfg, '-p',
-                          'simulator.duration:=3.0')
-        assert spin_until(ros, lambda: len(lis.estimate) > 2500, 40.0)
+                          'simulator.duration:=3.0', '-p', 'simulator.rate:=250.0')
+        assert spin_until(ros, lambda: len(lis.estimate) > 600, 40.0)
         spin_for(ros, 1.5)
     finally:
         out = obs.stop() + (sim.stop() if sim else '')
     keys, err = lis.matched_error()
-    t = (keys - keys[0]) * 1e-9
+    t = (keys - min(lis.truth)) * 1e-9
+    assert np.sum(t > 1.5) > 100, (len(keys), out)
     assert np.sqrt(np.mean(err[t > 1.5] ** 2)) < 0.5, out
     st = lis.last_diag()
     assert 'certificate.contracting' in _diag_values(st)
