@@ -125,30 +125,27 @@ class Observer:
         """
         ns = np.rint(dts * 1e9)
         dts = np.where(ns >= 1, ns * 1e-9, dts)
-        if len(dts) == 1:  # the live path: one sample, usually a cached dt
-            d = float(dts[0])
-            if d not in self._cache:
-                Phi, Gp, Gc = foh_matrices(self.M, dts)
-                self._cache[d] = (Phi[0], Gp[0], Gc[0])
-                while len(self._cache) > self._cache_size:
-                    self._cache.popitem(last=False)
-            else:
-                self._cache.move_to_end(d)
-            m = self._cache[d]
+        if len(dts) == 1:  # the live path: one sample, no unique/stack needed
+            (m,) = self._cached([float(dts[0])])
             return m[0][None], m[1][None], m[2][None], np.zeros(1, dtype=int)
         uniq, inverse = np.unique(dts, return_inverse=True)
-        missing = [d for d in uniq.tolist() if d not in self._cache]
+        mats = self._cached(uniq.tolist())
+        return (np.stack([m[0] for m in mats]), np.stack([m[1] for m in mats]),
+                np.stack([m[2] for m in mats]), inverse.reshape(-1))
+
+    def _cached(self, dts: list) -> list:
+        """Return (Phi, Gp, Gc) for each dt, computing the missing ones; LRU eviction."""
+        missing = [d for d in dts if d not in self._cache]
         if missing:
             Phi, Gp, Gc = foh_matrices(self.M, np.array(missing))
             for k, d in enumerate(missing):
                 self._cache[d] = (Phi[k], Gp[k], Gc[k])
-        mats = [self._cache[d] for d in uniq.tolist()]
-        for d in uniq.tolist():
+        mats = [self._cache[d] for d in dts]
+        for d in dts:
             self._cache.move_to_end(d)
         while len(self._cache) > self._cache_size:
             self._cache.popitem(last=False)
-        return (np.stack([m[0] for m in mats]), np.stack([m[1] for m in mats]),
-                np.stack([m[2] for m in mats]), inverse.reshape(-1))
+        return mats
 
     # ---------------------------------------------------------------- stepping
     def run(self, t: np.ndarray, Y: np.ndarray, U: np.ndarray,
