@@ -29,7 +29,7 @@ from .bag import BagReader, BagWriter, joint_state
 from .config import load_config
 from .paths import config_file
 from .simulation import run_plant
-from .stream import HELD_SIGNALS, SampleStream
+from .stream import ESTIMATED_SIGNALS, HELD_SIGNALS, SampleStream
 
 CHUNK = 20000
 PLOT_POINTS = 20000
@@ -170,7 +170,7 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
             writer.write('/estimate', JOINT, joint_state(
                 ns, joint, [phys['position']] if 'position' in phys else [], [w_hat],
                 [phys['load_torque']] if 'load_torque' in phys else []), ns)
-            for name in ('armature_current', 'field_current', 'load_torque'):
+            for name in ESTIMATED_SIGNALS:
                 if name in phys:
                     writer.write(f'/estimate/{name}', FLOAT, {'data': phys[name]}, ns)
             stats['n'] += 1

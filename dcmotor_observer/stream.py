@@ -20,6 +20,8 @@ from .estimator import EstimateBatch, Estimator, Limits, SampleAssembler
 NS = 1_000_000_000
 HELD_SIGNALS = ('armature_current', 'field_current', 'armature_voltage', 'field_voltage',
                 'load_torque')
+# estimates published (live) and written (replay) as estimate/<name>, where a model has them
+ESTIMATED_SIGNALS = ('armature_current', 'field_current', 'load_torque')
 
 
 class TimeBase:

@@ -43,10 +43,9 @@ from .conversions import certificate_values, estimate_joint_state, kv, LEVEL_NAM
     SENSOR_QOS, stamp_ns
 from .params import StartupError
 from ..config import build, SCHEMA
-from ..stream import SampleStream
+from ..stream import ESTIMATED_SIGNALS, SampleStream
 
 PREFIXES = ('motor.', 'observer.', 'limits.', 'io.')
-ESTIMATED = ('armature_current', 'field_current', 'load_torque')
 
 
 class ObserverNode(Node):
@@ -94,7 +93,7 @@ class ObserverNode(Node):
         self._pub_velocity = self.create_publisher(Float64, 'velocity', qos)
         self._pub_estimate = self.create_publisher(JointState, 'estimate', qos)
         self._pub_scalar = {name: self.create_publisher(Float64, f'estimate/{name}', qos)
-                            for name in ESTIMATED}
+                            for name in ESTIMATED_SIGNALS}
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_period = cfg['io.diagnostic_period']
