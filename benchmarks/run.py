@@ -41,6 +41,7 @@ from scipy.signal import lfilter  # noqa: E402
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
+sys.path.insert(0, HERE)
 
 from dcmotor_observer.config import load_config  # noqa: E402
 from dcmotor_observer.estimator import Estimator  # noqa: E402
@@ -138,15 +139,31 @@ def _lowpass(w, dt, fc):
     return lfilter([1 - a], [1, -a], w)
 
 
-def _metrics(t, w_hat, w, S_hat=None, S=None):
+def _peak(S_hat, S, T=None):
+    E = S - S_hat
+    if T is not None:
+        E = E @ np.asarray(T, dtype=float).T
+    err = np.linalg.norm(E, axis=1)
+    return float(np.nanmax(err / err[0])) if err[0] > 0 else float('nan')
+
+
+def _metrics(t, w_hat, w, S_hat=None, S=None, T=None):
+    """RMSE and max error after SETTLE; peak ||e(t)||/||e(0)|| (plain, and in ||T e||)."""
     late = t > SETTLE
     e = w_hat - w
     out = {'rmse': float(np.sqrt(np.nanmean(e[late] ** 2))),
            'max': float(np.nanmax(np.abs(e[late])))}
     if S_hat is not None:
-        err = np.linalg.norm(S - S_hat, axis=1)
-        out['peak'] = float(np.nanmax(err / err[0])) if err[0] > 0 else float('nan')
+        out['peak'] = _peak(S_hat, S)
+        if T is not None:
+            out['peak_certified'] = _peak(S_hat, S, T)
     return out
+
+
+def _bandwidths(dt, quick):
+    """Bandwidth bounds [rad/s] the auto designs are tuned at (the best is picked)."""
+    bw = math.pi / (10 * dt)
+    return [bw] if quick else [bw, bw / 2, bw / 4, bw / 8]
 
 
 def accuracy(quick: bool) -> list:
@@ -177,19 +194,39 @@ def accuracy(quick: bool) -> list:
                 model = make_observer_model(
                     motor_p, 'current_fed' if base.model.name == 'current_fed' else 'full')
                 paper = replace(base, model=model)
-                auto = auto_tune(replace(paper, norm='lyapunov', max_peak=10.0), dt)
-                autol = auto_tune(replace(paper, norm='lyapunov', max_peak=10.0,
-                                          estimate_load=True), dt)
-                wrong_cache[key] = (paper, auto, autol)
-            paper, auto, autol = wrong_cache[key]
+                tuned = {}
+                for load_state in (False, True):
+                    for bw in _bandwidths(dt, quick):
+                        try:
+                            tuned[(load_state, bw)] = auto_tune(replace(
+                                paper, norm='lyapunov', max_peak=10.0,
+                                estimate_load=load_state), dt, bw)
+                        except ValueError:
+                            pass  # no contracting gains within this bound
+                wrong_cache[key] = (paper, tuned)
+            paper, tuned = wrong_cache[key]
+
+            def best(load_state):
+                """The auto design whose bandwidth bound did best on the tuning run."""
+                cands = {bw: d for (ls, bw), d in tuned.items() if ls == load_state}
+                score = {bw: _metrics(tune_run.t, _estimate(d, tune_run)[0],
+                                      tune_run.true['velocity'])['rmse']
+                         for bw, d in cands.items()}
+                bw = min(score, key=score.get)
+                return cands[bw], bw
+            (auto, bw_auto), (autol, bw_autol) = best(False), best(True)
             truth = run.true['velocity']
             S_true = paper.model.from_plant(run.X)
             S_true_l = np.column_stack([S_true, run.true['load_torque'] / cfg.motor.J])
             res = {}
-            for name, d in (('paper', paper), ('auto', auto), ('auto+load', autol)):
+            for name, d, bw in (('paper', paper, None), ('auto', auto, bw_auto),
+                                ('auto+load', autol, bw_autol)):
                 w_hat, S_hat = _estimate(d, run)
                 res[name] = _metrics(run.t, w_hat, truth, S_hat,
-                                     S_true_l if d.estimate_load else S_true)
+                                     S_true_l if d.estimate_load else S_true,
+                                     d.certificate().transform)
+                if bw is not None:
+                    res[name]['bandwidth'] = bw
             if 'position' in paper.model.signals:  # a sensorless motor has no encoder
                 fd = _fd(run)
                 res['fd'] = _metrics(run.t, fd, truth)
@@ -243,12 +280,13 @@ def speed(quick: bool) -> dict:
     n_steps = 2000 if quick else 20000
     obs = design.make_observer()
     y, u = np.array([0.1, 0.2]), np.array([1.0])
+    yl, ul = y.tolist(), u.tolist()
     clock = [0]
 
-    def ours(n):
+    def ours(n):  # the live path: Observer.step_one, plain floats
         for _ in range(n):
             clock[0] += 1
-            obs.step(1e-3 * clock[0], y, u)
+            obs.step_one(1e-3 * clock[0], yl, ul)
 
     def ours_batch(n):
         t = 1e-3 * np.arange(n)
@@ -268,7 +306,7 @@ def speed(quick: bool) -> dict:
         rounds.append((_timeit(ours, n_steps), _timeit(filterpy_kf, n_steps),
                        _timeit(ours_batch, n_steps * 10)))
     o, f, b = (min(r[i] for r in rounds) for i in range(3))
-    out = {'step [us]': o * 1e6, 'filterpy predict+update [us]': f * 1e6,
+    out = {'step (step_one) [us]': o * 1e6, 'filterpy predict+update [us]': f * 1e6,
            'batch per sample [us]': b * 1e6, 'filterpy / step': f / o,
            'filterpy / batch': f / b}
     # replay throughput: end to end (decode, estimate, write) and compute only
@@ -280,14 +318,23 @@ def speed(quick: bool) -> dict:
         t0 = time.perf_counter()
         s = replay(bag, os.path.join(tmp, 'out'), None, plots=False, progress=False)
         e2e = time.perf_counter() - t0
+        from dcmotor_observer.bag import BagReader
+        t0 = time.perf_counter()
+        n_read = sum(1 for m in BagReader(bag).messages() if m.decode() is not None)
+        read = time.perf_counter() - t0
         run = _run(cfg, seconds, 1e-3, Profile(), 1, 0.001)
         sig = {k: v for k, v in run.measured.items() if k in design.model.signals}
         t0 = time.perf_counter()
         Estimator(design).process({'t': run.t, **sig})
         comp = time.perf_counter() - t0
     out.update({'replay samples': s['samples_estimated'],
+                'replay messages read (4 per sample) + written (3 per sample)':
+                    n_read + 3 * s['samples_estimated'],
                 'replay end-to-end [samples/s]': s['samples_estimated'] / e2e,
-                'estimator compute only [samples/s]': len(run.t) / comp})
+                'replay: read + decode only, share of end-to-end': read / e2e,
+                'estimator compute only (Estimator.process) [samples/s]': len(run.t) / comp,
+                'estimator compute only, share of end-to-end':
+                    (s['samples_estimated'] / (len(run.t) / comp)) / e2e})
     return out
 
 
@@ -312,9 +359,12 @@ def markdown(acc: list, spd: dict, quick: bool) -> str:
                   'to quote.**', '']
     lines += ['## Accuracy', '',
               'Velocity RMSE / max |error| [rad/s] after t = 0.5 s; peak = max '
-              '||e(t)||/||e(0)|| (plain norm, observer coordinates; n/a for the '
-              'differences). Encoder 4096 counts/rev, current noise as in the config. '
-              'See the docstring of `benchmarks/run.py` for the methods.', '']
+              '||e(t)||/||e(0)|| over the whole run, in the norm the design is certified '
+              'in (||T e||, T from its certificate: "certified") and in the plain norm of '
+              'the observer coordinates ("plain"); the differences have no state, so no '
+              'peak. Encoder 4096 counts/rev, current noise as in the config. See the '
+              "docstring of `benchmarks/run.py` for the methods; the auto designs' "
+              'bandwidth bounds and the Kalman q were picked on the tuning run:', '']
     methods = ['paper', 'auto', 'auto+load', 'fd', 'fd+lowpass', 'luenberger', 'kalman']
     lines.append('| motor | scenario | ' + ' | '.join(methods) + ' |')
     lines.append('|---|---|' + '---|' * len(methods))
@@ -325,15 +375,38 @@ def markdown(acc: list, spd: dict, quick: bool) -> str:
             if x is None:
                 cells.append('n/a')
                 continue
-            peak = x.get('peak')
+            peak, cert = x.get('peak'), x.get('peak_certified')
+            extra = []
+            if cert is not None and math.isfinite(cert):
+                extra.append(f'peak {cert:.3g} certified')
+            if peak is not None and math.isfinite(peak):
+                extra.append(f'{peak:.3g} plain')
             cells.append(f'{x["rmse"]:.3g} / {x["max"]:.3g}' +
-                         (f' (peak {peak:.3g})' if peak is not None and
-                          math.isfinite(peak) else ''))
+                         (f' ({", ".join(extra)})' if extra else ''))
         lines.append(f'| {r["motor"]} | {r["scenario"]} | ' + ' | '.join(cells) + ' |')
-    lines += ['', '## Speed', '', 'Measured side by side in one process.', '',
-              '| quantity | value |', '|---|---|']
+    lines += ['', 'Picked on the tuning run (other seed, sine voltage): bandwidth bound '
+              '[rad/s] of auto / auto+load, fd+lowpass cutoff [Hz] (on this run), '
+              'Kalman q:', '', '| motor | scenario | auto | auto+load | fd+lowpass | '
+              'kalman q |', '|---|---|---|---|---|---|']
+    for r in acc:
+        x = r['results']
+        lines.append(f'| {r["motor"]} | {r["scenario"]} | {x["auto"]["bandwidth"]:.3g} | '
+                     f'{x["auto+load"]["bandwidth"]:.3g} | '
+                     f'{x["fd+lowpass"]["cutoff_hz"] if "fd+lowpass" in x else "n/a"} | '
+                     f'{x["kalman"]["q"]:.3g} |')
+    lines += ['', '## Speed', '', 'Measured side by side in one process (step, filterpy, '
+              'batch; replay on one 60 s bag).', '', '| quantity | value |', '|---|---|']
     for k, v in spd.items():
-        lines.append(f'| {k} | {_fmt(v)} |')
+        if k != 'live':
+            lines.append(f'| {k} | {_fmt(v)} |')
+    if 'live' in spd:
+        from live import table as live_table
+        lines += ['', '## Live node', '', 'Three processes per run: source -> node -> sink '
+                  '(`benchmarks/live.py`), CTMS config; latency = sink receive time - source '
+                  'stamp; CPU from /proc (all threads of the node). At 1 kHz: median of '
+                  f'{"1 run" if quick else "3 runs"} of {"2" if quick else "10"} s each, '
+                  'the nodes alternating; the rate sweep runs each rate once.', '']
+        lines += live_table(spd['live'])
     return '\n'.join(lines) + '\n'
 
 
@@ -343,9 +416,14 @@ def main(argv=None) -> int:
     p.add_argument('--quick', action='store_true', help='short runs (CI)')
     p.add_argument('--out', default=os.path.join(ROOT, 'BENCHMARKS.md'))
     p.add_argument('--json', help='also write the raw results here')
+    p.add_argument('--no-live', action='store_true',
+                   help='skip the live-node benchmark (it needs rclpy)')
     args = p.parse_args(argv)
     acc = accuracy(args.quick)
     spd = speed(args.quick)
+    if not args.no_live:
+        import live
+        spd['live'] = live.run_all(args.quick)
     text = markdown(acc, spd, args.quick)
     with open(args.out, 'w') as f:
         f.write(text)

@@ -155,6 +155,10 @@ _SPECS = [
        'and to publish', runtime=False),
     _p('io.diagnostic_period', float, 1.0, 's', 'period of /diagnostics', low=0.0,
        low_open=True, runtime=False),
+    _p('io.publish_velocity', bool, True, '', 'publish velocity (std_msgs/Float64); the '
+       'stamped estimate (sensor_msgs/JointState) is always published'),
+    _p('io.publish_signal_estimates', bool, True, '', 'publish estimate/<signal> '
+       '(std_msgs/Float64: estimated currents, load torque) where the model has them'),
     # simulator
     _p('simulator.rate', float, 1000.0, 'Hz', 'sample rate of the published measurements',
        low=0.0, low_open=True, runtime=False),

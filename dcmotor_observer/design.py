@@ -144,3 +144,10 @@ class ObserverDesign:
         if self.estimate_load:
             out['load_torque'] = self.model.params.J * S[:, -1]
         return out
+
+    def physical_one(self, s: Sequence[float], sample: dict) -> dict:
+        """Map one estimate (plain floats) to physical signals, as :meth:`physical`."""
+        out = self.model.physical_one(s, sample)
+        if self.estimate_load:
+            out['load_torque'] = self.model.params.J * s[-1]
+        return out

@@ -141,12 +141,22 @@ class Estimator:
 
     def __init__(self, design: ObserverDesign, limits: Limits = Limits()):
         """Build the observer of ``design`` with the acceptance ``limits``."""
-        self.limits = limits
+        self._limits = limits
         self.counts: Counter = Counter()
         self.events: Counter = Counter()
         self.accepted = 0
         self.last_skip: Optional[str] = None
         self._set(design)
+
+    @property
+    def limits(self) -> Limits:
+        """Return the acceptance limits."""
+        return self._limits
+
+    @limits.setter
+    def limits(self, limits: Limits) -> None:
+        self._limits = limits
+        self._rules_cache = self.rules()
 
     def _set(self, design: ObserverDesign) -> None:
         self.design = design
@@ -173,6 +183,7 @@ class Estimator:
         # the coordinate changes take ln|i| (series) or divide by iw (field)
         self._needs_nonzero = {'series': ['armature_current'],
                                'field': ['field_current']}.get(design.model.name, [])
+        self._rules_cache = self.rules()
 
     def reset(self) -> None:
         """Forget the estimate; the next good sample initialises it."""
@@ -184,35 +195,115 @@ class Estimator:
         """Return the measured signals the design needs."""
         return self.design.model.signals
 
+    def rules(self) -> List[Tuple[str, str, float]]:
+        """Return the sample checks in order: (signal, kind, bound).
+
+        The first check a sample fails is its reason. kind: 'missing',
+        'nonfinite', 'out_of_range' (|v| > bound) or 'near_zero' (|v| < bound).
+        One list serves the batch and the single-sample check.
+        """
+        out = [('t', 'nonfinite', 0.0)]
+        for name in self.required + ('load_torque',):
+            if name != 'load_torque':
+                out.append((name, 'missing', 0.0))
+            out.append((name, 'nonfinite', 0.0))
+            out.append((name, 'out_of_range', self.limits.magnitude_limit(name)))
+        for name in self._needs_nonzero:
+            out.append((name, 'near_zero', self.limits.min_abs_current))
+        return out
+
     def check(self, sig: Dict[str, np.ndarray]) -> List[Optional[str]]:
         """Return, per sample, None if valid or the reason it is skipped."""
         N = len(np.atleast_1d(sig['t']))
         reasons: List[Optional[str]] = [None] * N
         bad = np.zeros(N, dtype=bool)
-
-        def mark(mask, reason):
-            if not mask.any():  # the usual case: nothing to mark
-                return
-            for k in np.flatnonzero(mask & ~bad):
-                reasons[k] = reason
-            bad[:] |= mask
-
-        mark(~np.isfinite(np.asarray(sig['t'], dtype=float)), 'nonfinite:t')
-        for name in self.required + ('load_torque',):
-            if name not in sig:
-                if name == 'load_torque':
-                    continue
-                mark(np.ones(N, dtype=bool), f'missing:{name}')
-                continue
-            v = np.asarray(sig[name], dtype=float)
-            mark(~np.isfinite(v), f'nonfinite:{name}')
-            with np.errstate(invalid='ignore'):
-                mark(np.abs(v) > self.limits.magnitude_limit(name), f'out_of_range:{name}')
-        for name in self._needs_nonzero:
-            v = np.asarray(sig[name], dtype=float)
-            with np.errstate(invalid='ignore'):
-                mark(np.abs(v) < self.limits.min_abs_current, f'near_zero:{name}')
+        for name, kind, bound in self.rules():
+            if kind == 'missing':
+                mask = np.full(N, name not in sig)
+            elif name not in sig:
+                continue  # the optional load torque
+            else:
+                v = np.asarray(sig[name], dtype=float)
+                with np.errstate(invalid='ignore'):
+                    mask = {'nonfinite': lambda: ~np.isfinite(v),
+                            'out_of_range': lambda: np.abs(v) > bound,
+                            'near_zero': lambda: np.abs(v) < bound}[kind]()
+            if mask.any():  # the usual case: nothing to mark
+                for k in np.flatnonzero(mask & ~bad):
+                    reasons[k] = f'{kind}:{name}'
+                bad |= mask
         return reasons
+
+    def check_one(self, sample: Dict[str, float]) -> Optional[str]:
+        """Return None if one sample (plain floats) is valid, else the reason: as :meth:`check`."""
+        for name, kind, bound in self._rules_cache:
+            if name not in sample:
+                if kind == 'missing':
+                    return f'missing:{name}'
+                continue
+            v = sample[name]
+            if kind == 'nonfinite':
+                if not math.isfinite(v):
+                    return f'nonfinite:{name}'
+            elif kind == 'out_of_range':
+                if abs(v) > bound:
+                    return f'out_of_range:{name}'
+            elif kind == 'near_zero' and abs(v) < bound:
+                return f'near_zero:{name}'
+        return None
+
+    def policy(self, t: float, t_last: Optional[float]) -> Tuple[str, Optional[str]]:
+        """Return what the time policy does with a valid sample at t [s] after t_last.
+
+        ('skip', reason): 'duplicate_stamp' or 'backwards_stamp' (a step back shorter
+        than backward_reset); ('new', event): start a new estimate, event 'init',
+        'time_jump_reset' (a longer step back) or 'gap_reinit' (a gap over max_gap);
+        ('step', None): continue the estimate.
+        """
+        if t_last is None:
+            return 'new', 'init'
+        dt = t - t_last
+        if dt == 0:
+            return 'skip', 'duplicate_stamp'
+        if dt < 0:
+            if -dt < self.limits.backward_reset:
+                return 'skip', 'backwards_stamp'
+            return 'new', 'time_jump_reset'
+        if dt > self.limits.max_gap:
+            return 'new', 'gap_reinit'
+        return 'step', None
+
+    def process_one(self, sample: Dict[str, float]) -> Optional[Dict[str, float]]:
+        """Estimate from one sample of plain floats (the live path).
+
+        As :meth:`process` on one sample: return the physical estimate, or None
+        when it is skipped (counted).
+        """
+        reason = self.check_one(sample)
+        if reason is None:
+            action, label = self.policy(sample['t'], self.observer.t)
+            if action == 'skip':
+                reason = label
+        if reason is not None:
+            self._skipped(reason)
+            return None
+        obs = self.observer
+        if action == 'new':
+            obs.reset()
+            self.events[label] += 1
+        y, u, tau = self.design.model.measure_one(sample)
+        s = obs.step_one(sample['t'], y, u, tau)
+        phys = self.design.physical_one(s, sample)
+        if not all(math.isfinite(v) for v in phys.values()):
+            self._skipped('nonfinite_estimate')  # see process()
+            obs.reset()
+            return None
+        self.accepted += 1
+        return phys
+
+    def _skipped(self, reason: str) -> None:
+        self.counts[reason] += 1
+        self.last_skip = reason
 
     def process(self, sig: Dict[str, np.ndarray]) -> EstimateBatch:
         """Run the observer over N samples: sig['t'] [s] and the named signal arrays."""
@@ -229,33 +320,22 @@ class Estimator:
         obs = self.observer
         t_last = obs.t
         tl = t.tolist()
-        lim = self.limits
         for k in range(N):
             if reasons[k] is not None:
                 skipped.append((k, reasons[k]))
                 continue
             tk = tl[k]
-            if t_last is None:
+            action, label = self.policy(tk, t_last)
+            if action == 'skip':
+                skipped.append((k, label))
+                continue
+            if action == 'new':
                 segments.append((True, [k]))
-                events.append((k, 'init'))
+                events.append((k, label))
+            elif segments:
+                segments[-1][1].append(k)
             else:
-                dt = tk - t_last
-                if dt == 0:
-                    skipped.append((k, 'duplicate_stamp'))
-                    continue
-                if dt < 0:
-                    if -dt < lim.backward_reset:
-                        skipped.append((k, 'backwards_stamp'))
-                        continue
-                    segments.append((True, [k]))
-                    events.append((k, 'time_jump_reset'))
-                elif dt > lim.max_gap:
-                    segments.append((True, [k]))
-                    events.append((k, 'gap_reinit'))
-                elif segments:
-                    segments[-1][1].append(k)
-                else:
-                    segments.append((False, [k]))
+                segments.append((False, [k]))
             t_last = tk
         rows, index = [], []
         for reinit, idx in segments:
@@ -283,8 +363,7 @@ class Estimator:
             physical = {k: v[ok] for k, v in physical.items()}
             obs.reset()
         for _, reason in skipped:
-            self.counts[reason] += 1
-            self.last_skip = reason
+            self._skipped(reason)
         for _, event in events:
             self.events[event] += 1
         self.accepted += len(index_arr)

@@ -19,7 +19,7 @@ Measured signals are named (all SI): ``position`` [rad], ``armature_current``
 
 from dataclasses import dataclass, fields
 import math
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -244,9 +244,18 @@ class ObserverModel:
     def measurements(self, sig: Dict[str, np.ndarray]
                      ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return (Y, U, tau) in observer coordinates from named signal arrays."""
-        Y, U = self._measure(sig)
-        MZ = np.asarray(sig.get('load_torque', np.zeros(len(Y))), dtype=float)
-        return Y, U, np.broadcast_to(MZ, (len(Y),)) / self.params.J
+        cols = {k: np.asarray(v, dtype=float) for k, v in sig.items()}
+        y, u = self._measure(cols, np)
+        N = len(np.atleast_1d(cols[self.signals[0]]))
+        Y = np.column_stack([np.broadcast_to(c, (N,)) for c in y])
+        U = np.column_stack([np.broadcast_to(c, (N,)) for c in u])
+        MZ = np.asarray(sig.get('load_torque', np.zeros(N)), dtype=float)
+        return Y, U, np.broadcast_to(MZ, (N,)) / self.params.J
+
+    def measure_one(self, sample: Dict[str, float]) -> Tuple[tuple, tuple, float]:
+        """Return (y, u, tau) of one sample of plain floats (the live path)."""
+        y, u = self._measure(sample, math)
+        return tuple(y), tuple(u), sample.get('load_torque', 0.0) / self.params.J
 
     def gain_matrix(self, free) -> np.ndarray:
         """Return the paper's structured G for the free gains (eq. given by .equation)."""
@@ -264,7 +273,12 @@ class ObserverModel:
 
     def physical(self, S: np.ndarray, sig: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
         """Map estimates S (N x n, observer coordinates) back to physical signals."""
-        return self._physical(S, sig)
+        return self._physical([S[:, i] for i in range(S.shape[1])],
+                              {k: np.asarray(v, dtype=float) for k, v in sig.items()}, np)
+
+    def physical_one(self, s: Sequence[float], sample: Dict[str, float]) -> Dict[str, float]:
+        """Map one estimate (plain floats, observer coordinates) to physical signals."""
+        return self._physical(s, sample, math)
 
     def from_plant(self, X: np.ndarray) -> np.ndarray:
         """Map true plant states X (N x n_plant) into observer coordinates."""
@@ -280,14 +294,13 @@ def _armature(p: MotorParameters) -> ObserverModel:
     a, b, c, d = k['a'], k['b'], k['c'], k['d']
     system = OutputInjectionSystem(
         A=[[0, 0, 1], [0, a, b], [0, c, d]], B=_col([0, 1 / p.Lt, 0]),
-        C=[[1, 0, 0], [0, 1, 0]], Z=_col([0, 0, -1]), g=zero_injection(3),
+        C=[[1, 0, 0], [0, 1, 0]], Z=_col([0, 0, -1]), g_columns=zero_injection(3),
         state_names=('position', 'armature_current', 'velocity'),
         output_names=('position', 'armature_current'), input_names=('armature_voltage',),
         state_units=('rad', 'A', 'rad/s'))
 
-    def measure(sig):
-        Y = np.column_stack([sig['position'], sig['armature_current']])
-        return Y, np.column_stack([sig['armature_voltage']])
+    def measure(sig, xp):
+        return (sig['position'], sig['armature_current']), (sig['armature_voltage'],)
 
     def gains(g11, g22):
         return np.array([[g11, 0], [0, g22], [1, b + c]])
@@ -296,8 +309,8 @@ def _armature(p: MotorParameters) -> ObserverModel:
         return [Condition('g11 > 0', g11), Condition(f'g22 > a = -Rt/Lt = {a:.6g}', g22 - a),
                 Condition(f'Bv/J > 0 (motor friction, d = {d:.6g})', -d)]
 
-    def physical(S, sig):
-        return {'position': S[:, 0], 'armature_current': S[:, 1], 'velocity': S[:, 2]}
+    def physical(s, sig, xp):
+        return {'position': s[0], 'armature_current': s[1], 'velocity': s[2]}
 
     return ObserverModel('armature', p, system, ('position', 'armature_current',
                                                  'armature_voltage'),
@@ -309,24 +322,22 @@ def _series(p: MotorParameters) -> ObserverModel:
     k = p.paper_coefficients()
     a1, a2, b1, c1, c2 = k['a1'], k['a2'], k['b1'], k['c1'], k['c2']
 
-    def g(Y, U):
-        # eq. (28): g(s2, u) = [0, -a1 + b1 u / exp(s2), c1 exp(s2)^2]; U carries u * sign(i)
-        e = np.exp(Y[:, 1])
-        return np.column_stack([np.zeros(len(Y)), -a1 + b1 * U[:, 0] / e, c1 * e * e])
+    def g(y, u, xp):
+        # eq. (28): g(s2, u) = [0, -a1 + b1 u / exp(s2), c1 exp(s2)^2]; u carries u * sign(i)
+        e = xp.exp(y[1])
+        return 0.0, -a1 + b1 * u[0] / e, c1 * e * e
 
     system = OutputInjectionSystem(
         A=[[0, 0, 1], [0, 0, -a2], [0, 0, -c2]], B=np.zeros((3, 1)),
-        C=[[1, 0, 0], [0, 1, 0]], Z=_col([0, 0, -1]), g=g,
+        C=[[1, 0, 0], [0, 1, 0]], Z=_col([0, 0, -1]), g_columns=g,
         state_names=('position', 'log_current', 'velocity'),
         output_names=('position', 'log_current'), input_names=('armature_voltage',),
         state_units=('rad', 'ln(A)', 'rad/s'))
 
-    def measure(sig):
-        i = np.asarray(sig['armature_current'], dtype=float)
+    def measure(sig, xp):
+        i = sig['armature_current']
         # s2 = ln|i|: d/dt ln|i| = i'/i for either sign, so the sign of i moves into u.
-        sign = np.where(i < 0, -1.0, 1.0)
-        Y = np.column_stack([sig['position'], np.log(np.abs(i))])
-        return Y, np.column_stack([np.asarray(sig['armature_voltage'], dtype=float) * sign])
+        return (sig['position'], xp.log(abs(i))), (sig['armature_voltage'] * xp.copysign(1.0, i),)
 
     def gains(g11, g22):
         return np.array([[g11, 0], [0, g22], [1, -a2]])
@@ -335,11 +346,10 @@ def _series(p: MotorParameters) -> ObserverModel:
         return [Condition('g11 > 0', g11), Condition('g22 > 0', g22),
                 Condition(f'Bv/J > 0 (motor friction, c2 = {c2:.6g})', c2)]
 
-    def physical(S, sig):
-        i = np.asarray(sig['armature_current'], dtype=float)
-        sign = np.where(i < 0, -1.0, 1.0)
-        return {'position': S[:, 0], 'armature_current': sign * np.exp(S[:, 1]),
-                'velocity': S[:, 2]}
+    def physical(s, sig, xp):
+        return {'position': s[0],
+                'armature_current': xp.copysign(xp.exp(s[1]), sig['armature_current']),
+                'velocity': s[2]}
 
     def from_plant(X):
         return np.column_stack([X[:, 0], np.log(np.abs(X[:, 1])), X[:, 2]])
@@ -354,25 +364,24 @@ def _field(p: MotorParameters) -> ObserverModel:
     k = p.paper_coefficients()
     a1, a2, b1, c1, c2 = k['a1'], k['a2'], k['b1'], k['c1'], k['c2']
 
-    def g(Y, U):
+    def g(y, u, xp):
         # eq. (36) with v1 = ut / Lt, v2 = uw / Lw
-        s1, s2 = Y[:, 0], Y[:, 1]
-        v1, v2 = U[:, 0] / p.Lt, U[:, 1] / p.Lw
-        return np.column_stack([v1 / s2 - s1 * v2 / s2, v2, c1 * s1 * s2 * s2])
+        s1, s2 = y[0], y[1]
+        v1, v2 = u[0] / p.Lt, u[1] / p.Lw
+        return v1 / s2 - s1 * v2 / s2, v2, c1 * s1 * s2 * s2
 
     system = OutputInjectionSystem(
         A=[[b1 - a1, 0, -a2], [0, -b1, 0], [0, 0, -c2]], B=np.zeros((3, 2)),
-        C=[[1, 0, 0], [0, 1, 0]], Z=_col([0, 0, -1]), g=g,
+        C=[[1, 0, 0], [0, 1, 0]], Z=_col([0, 0, -1]), g_columns=g,
         state_names=('current_ratio', 'field_current', 'velocity'),
         output_names=('current_ratio', 'field_current'),
         input_names=('armature_voltage', 'field_voltage'),
         state_units=('1', 'A', 'rad/s'))
 
-    def measure(sig):
-        it = np.asarray(sig['armature_current'], dtype=float)
-        iw = np.asarray(sig['field_current'], dtype=float)
-        Y = np.column_stack([it / iw, iw])  # eq. (33): s1 = it / iw, s2 = iw
-        return Y, np.column_stack([sig['armature_voltage'], sig['field_voltage']])
+    def measure(sig, xp):
+        it, iw = sig['armature_current'], sig['field_current']
+        # eq. (33): s1 = it / iw, s2 = iw
+        return (it / iw, iw), (sig['armature_voltage'], sig['field_voltage'])
 
     def gains(g11, g22):
         return np.array([[g11, 0], [0, g22], [-a2, 0]])
@@ -382,9 +391,8 @@ def _field(p: MotorParameters) -> ObserverModel:
                 Condition(f'g22 > -b1 = {-b1:.6g}', g22 + b1),
                 Condition(f'Bv/J > 0 (motor friction, c2 = {c2:.6g})', c2)]
 
-    def physical(S, sig):
-        return {'armature_current': S[:, 0] * S[:, 1], 'field_current': S[:, 1],
-                'velocity': S[:, 2]}
+    def physical(s, sig, xp):
+        return {'armature_current': s[0] * s[1], 'field_current': s[1], 'velocity': s[2]}
 
     def from_plant(X):
         return np.column_stack([X[:, 1] / X[:, 2], X[:, 2], X[:, 3]])
@@ -424,23 +432,22 @@ def _current_fed(p: MotorParameters) -> ObserverModel:
         B = _col([0, k_J])
         inputs = ('armature_current',)
     elif p.kind == 'series':
-        def g(Y, U):
-            return np.column_stack([np.zeros(len(Y)), k_J * U[:, 0] * U[:, 0]])
+        def g(y, u, xp):
+            return 0.0, k_J * u[0] * u[0]
         B = np.zeros((2, 1))
         inputs = ('armature_current',)
     else:
-        def g(Y, U):
-            return np.column_stack([np.zeros(len(Y)), k_J * U[:, 0] * U[:, 1]])
+        def g(y, u, xp):
+            return 0.0, k_J * u[0] * u[1]
         B = np.zeros((2, 2))
         inputs = ('armature_current', 'field_current')
     system = OutputInjectionSystem(
-        A=[[0, 1], [0, d]], B=B, C=[[1, 0]], Z=_col([0, -1]), g=g,
+        A=[[0, 1], [0, d]], B=B, C=[[1, 0]], Z=_col([0, -1]), g_columns=g,
         state_names=('position', 'velocity'), output_names=('position',),
         input_names=inputs, state_units=('rad', 'rad/s'))
 
-    def measure(sig):
-        return (np.column_stack([sig['position']]),
-                np.column_stack([sig[name] for name in inputs]))
+    def measure(sig, xp):
+        return (sig['position'],), tuple(sig[name] for name in inputs)
 
     def gains(g1):
         # The analogue of (26): G = [g1, 1]^T makes A - GC = [[-g1, 1], [-1, d]],
@@ -451,8 +458,8 @@ def _current_fed(p: MotorParameters) -> ObserverModel:
         return [Condition('g1 > 0', g1), Condition(f'Bv/J > 0 (motor friction, d = {d:.6g})',
                                                    -d)]
 
-    def physical(S, sig):
-        return {'position': S[:, 0], 'velocity': S[:, 1]}
+    def physical(s, sig, xp):
+        return {'position': s[0], 'velocity': s[1]}
 
     def from_plant(X):
         return np.column_stack([X[:, 0], X[:, -1]])

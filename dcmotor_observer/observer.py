@@ -20,7 +20,8 @@ sample: one code path, equal results.
 """
 
 from collections import OrderedDict
-from typing import Optional, Tuple
+from operator import mul
+from typing import Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.linalg import expm
@@ -28,27 +29,122 @@ from scipy.linalg import expm
 from .system import OutputInjectionSystem
 
 
-def foh_matrices(M: np.ndarray, dts: np.ndarray
-                 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return (Phi, Gp, Gc) for each dt: the exact FOH discretisation of x' = M x + w.
+def _generator(M: np.ndarray) -> np.ndarray:
+    """Return H = [[M, I, 0], [0, 0, I], [0, 0, 0]]: exp(H dt)'s first block row is FOH's."""
+    n = M.shape[0]
+    H = np.zeros((3 * n, 3 * n))
+    H[:n, :n] = M
+    H[:n, n:2 * n] = np.eye(n)
+    H[n:2 * n, 2 * n:] = np.eye(n)
+    return H
 
-    Uses one matrix exponential of the block matrix [[M, I, 0], [0, 0, I/dt],
-    [0, 0, 0]] dt, whose first block row is [Phi, Gamma0, Gamma1] with
-    x(dt) = Phi x0 + Gamma0 w0 + Gamma1 (w1 - w0); so Gp = Gamma0 - Gamma1 and
-    Gc = Gamma1. Vectorised over the array dts.
+
+def foh_rows(M: np.ndarray, dts: np.ndarray) -> np.ndarray:
+    """Return R(dt) = [Phi, Gamma0, Gamma2] (n x 3n) for each dt, exactly (expm).
+
+    R is the first block row of exp(H dt): x(dt) = Phi x0 + Gamma0 w0 + Gamma2 c for
+    w(s) = w0 + c s, with Phi = exp(M dt), Gamma0 = int_0^dt exp(M s) ds and
+    Gamma2 = int_0^dt exp(M (dt - s)) s ds.
     """
     M = np.asarray(M, dtype=float)
     n = M.shape[0]
     dts = np.atleast_1d(np.asarray(dts, dtype=float))
-    E = np.zeros((len(dts), 3 * n, 3 * n))
-    E[:, :n, :n] = M[None] * dts[:, None, None]
-    E[:, :n, n:2 * n] = np.eye(n)[None] * dts[:, None, None]
-    E[:, n:2 * n, 2 * n:] = np.eye(n)[None]
-    F = expm(E)
-    Phi = F[:, :n, :n]
-    G0 = F[:, :n, n:2 * n]
-    G1 = F[:, :n, 2 * n:]
-    return Phi, G0 - G1, G1
+    return expm(_generator(M)[None] * dts[:, None, None])[:, :n, :]
+
+
+def split_rows(R: np.ndarray, dts: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (Phi, Gp, Gc) stacks from R stacks.
+
+    With c = (w1 - w0) / dt: x1 = Phi x0 + Gp w0 + Gc w1, Gc = Gamma2 / dt and
+    Gp = Gamma0 - Gc.
+    """
+    n = R.shape[1]
+    Gc = R[:, :, 2 * n:] / np.asarray(dts, dtype=float)[:, None, None]
+    return R[:, :, :n], R[:, :, n:2 * n] - Gc, Gc
+
+
+def foh_matrices(M: np.ndarray, dts: np.ndarray
+                 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (Phi, Gp, Gc) for each dt: the exact FOH discretisation of x' = M x + w.
+
+    x_k = Phi x_{k-1} + Gp w_{k-1} + Gc w_k for w linear between the samples;
+    computed with one matrix exponential per dt (:func:`foh_rows`).
+    """
+    dts = np.atleast_1d(np.asarray(dts, dtype=float))
+    return split_rows(foh_rows(M, dts), dts)
+
+
+GRID_NS = 1000  # dt cache grid [ns]: one exact expm per 1 us of dt
+
+
+class _Discretisation:
+    """R(dt) for any dt [ns] from one exact expm per grid point, LRU-cached.
+
+    Live stamps jitter, so dt is rarely the same twice and a cache of exact dts
+    misses (an expm per sample). With dt = k GRID_NS + d (|d| <= GRID_NS / 2),
+    R(dt) = R(k GRID_NS) exp(H d) = sum_j P_j d^j, P_j = R(k GRID_NS) H^j / j!:
+    the Taylor series of exp(H d), cut at the order J where the remainder
+    (|H| d)^(J+1) / (J+1)! is below 1e-16 (J <= 12; beyond that, or for dt
+    below the grid, R is computed exactly). d = 0 (a steady rate) is exact.
+    """
+
+    def __init__(self, M: np.ndarray, cache_size: int):
+        self.M = M
+        self.n = M.shape[0]
+        self.H = _generator(M)
+        self.size = cache_size
+        self.cache: OrderedDict = OrderedDict()
+        h = np.linalg.norm(self.H, 2) * GRID_NS * 0.5e-9
+        self.order = None
+        if h < 0.5:
+            rem, order = h, 0  # rem = h^(J+1) / (J+1)!, the first term left out
+            while rem >= 1e-16 and order < 12:
+                order += 1
+                rem *= h / (order + 1)
+            self.order = order if rem < 1e-16 else None
+        self.powers = None
+        if self.order is not None:
+            P = [np.eye(3 * self.n)]
+            for j in range(1, self.order + 1):
+                P.append(P[-1] @ self.H / j)
+            self.powers = np.stack(P)  # H^j / j!
+
+    def _grid(self, keys: list) -> list:
+        """Return the P stacks ((J+1) x n x 3n) of grid points k, computing the missing."""
+        missing = [k for k in keys if k not in self.cache]
+        if missing:
+            R0 = foh_rows(self.M, np.array(missing, dtype=float) * (GRID_NS * 1e-9))
+            for i, k in enumerate(missing):
+                self.cache[k] = np.einsum('ij,qjk->qik', R0[i], self.powers)
+        out = [self.cache[k] for k in keys]
+        for k in keys:
+            self.cache.move_to_end(k)
+        while len(self.cache) > self.size:
+            self.cache.popitem(last=False)
+        return out
+
+    def row_one(self, dt_ns: int) -> np.ndarray:
+        """Return R (n x 3n) for one integer dt [ns]: :meth:`rows` without the batching."""
+        k = (dt_ns + GRID_NS // 2) // GRID_NS
+        if self.order is None or k == 0:
+            return foh_rows(self.M, np.array([dt_ns * 1e-9]))[0]
+        d = (dt_ns - k * GRID_NS) * 1e-9
+        P = self._grid([k])[0]
+        if d == 0:
+            return P[0]
+        return np.tensordot(d ** np.arange(self.order + 1), P, 1)
+
+    def rows(self, dt_ns: np.ndarray) -> np.ndarray:
+        """Return R (N x n x 3n) for integer dts [ns]."""
+        dt_ns = np.asarray(dt_ns, dtype=np.int64)
+        k = (dt_ns + GRID_NS // 2) // GRID_NS
+        if self.order is None or np.any(k == 0):
+            return foh_rows(self.M, dt_ns * 1e-9)
+        d = (dt_ns - k * GRID_NS) * 1e-9
+        uk, inv = np.unique(k, return_inverse=True)
+        P = np.stack(self._grid(uk.tolist()))[inv.reshape(-1)]  # N x (J+1) x n x 3n
+        pw = d[:, None] ** np.arange(self.order + 1)[None]  # d^j; 0^0 = 1
+        return np.einsum('nq,nqik->nik', pw, P)
 
 
 class Observer:
@@ -101,10 +197,15 @@ class Observer:
         G = np.asarray(G, dtype=float)
         self.M = self.system.error_matrix(G)
         self.G = G
-        self._cache = OrderedDict()
+        self._disc = _Discretisation(self.M, self._cache_size)
+        s = self.system
+        self._BG = np.hstack([s.B, G, s.Z]).tolist()  # w = [B G Z] [u; y; tau] + g(y, u)
+        self._g_zero = getattr(s.g_columns, 'is_zero', False)
+        self._steady = None  # (dt_ns, R rows as lists) of the last single step
         if getattr(self, '_last', None) is not None:
             y, u, tau = self._last
-            self._w = self.injection(y[None], u[None], np.array([tau]))[0]
+            self._w = self.injection(np.asarray(y, dtype=float)[None],
+                                     np.asarray(u, dtype=float)[None], np.array([tau]))[0]
 
     def injection(self, Y: np.ndarray, U: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Return w_k = B u_k + g(y_k, u_k) + G y_k + Z tau_k for N samples (N x n)."""
@@ -118,34 +219,15 @@ class Observer:
         return x0
 
     def _matrices(self, dts: np.ndarray):
-        """Return Phi, Gp, Gc stacks and, per step, the index of its dt (LRU-cached).
+        """Return Phi, Gp, Gc stacks and, per step, the index of its dt.
 
         dt is taken in whole nanoseconds, the resolution of ROS time, so that the
-        float rounding of sample times neither jitters dt nor defeats the cache.
+        float rounding of sample times does not jitter dt.
         """
-        ns = np.rint(dts * 1e9)
-        dts = np.where(ns >= 1, ns * 1e-9, dts)
-        if len(dts) == 1:  # the live path: one sample, no unique/stack needed
-            (m,) = self._cached([float(dts[0])])
-            return m[0][None], m[1][None], m[2][None], np.zeros(1, dtype=int)
-        uniq, inverse = np.unique(dts, return_inverse=True)
-        mats = self._cached(uniq.tolist())
-        return (np.stack([m[0] for m in mats]), np.stack([m[1] for m in mats]),
-                np.stack([m[2] for m in mats]), inverse.reshape(-1))
-
-    def _cached(self, dts: list) -> list:
-        """Return (Phi, Gp, Gc) for each dt, computing the missing ones; LRU eviction."""
-        missing = [d for d in dts if d not in self._cache]
-        if missing:
-            Phi, Gp, Gc = foh_matrices(self.M, np.array(missing))
-            for k, d in enumerate(missing):
-                self._cache[d] = (Phi[k], Gp[k], Gc[k])
-        mats = [self._cache[d] for d in dts]
-        for d in dts:
-            self._cache.move_to_end(d)
-        while len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
-        return mats
+        ns = np.maximum(np.rint(np.asarray(dts, dtype=float) * 1e9), 1).astype(np.int64)
+        uniq, inverse = np.unique(ns, return_inverse=True)
+        Phi, Gp, Gc = split_rows(self._disc.rows(uniq), uniq * 1e-9)
+        return Phi, Gp, Gc, inverse.reshape(-1)
 
     # ---------------------------------------------------------------- stepping
     def run(self, t: np.ndarray, Y: np.ndarray, U: np.ndarray,
@@ -174,11 +256,12 @@ class Observer:
             if np.any(dts <= 0):
                 raise ValueError('t: sample times must increase strictly')
             Phi, Gp, Gc, idx = self._matrices(dts)
-            W_prev = np.vstack([self._w[None] if start == 0 else W[:1], W[start:-1]])
+            W_prev = np.vstack([np.asarray(self._w, dtype=float)[None] if start == 0
+                                else W[:1], W[start:-1]])
             # affine part of every step at once, then the sequential recurrence
             h = (np.einsum('kij,kj->ki', Gp[idx], W_prev)
                  + np.einsum('kij,kj->ki', Gc[idx], W[start:]))
-            x = self.x
+            x = np.asarray(self.x, dtype=float)
             for k in range(N - start):
                 x = Phi[idx[k]] @ x + h[k]
                 out[start + k] = x
@@ -189,5 +272,36 @@ class Observer:
         return out
 
     def step(self, t: float, y, u, tau: float = 0.0) -> np.ndarray:
-        """Process one sample: ``run`` on arrays of length 1."""
-        return self.run(np.array([t]), np.atleast_2d(y), np.atleast_2d(u), np.array([tau]))[0]
+        """Process one sample (arrays in, array out); see :meth:`step_one`."""
+        return np.array(self.step_one(float(t), [float(v) for v in np.ravel(y)],
+                                      [float(v) for v in np.ravel(u)], float(tau)))
+
+    def step_one(self, t: float, y: Sequence[float], u: Sequence[float],
+                 tau: float = 0.0) -> list:
+        """Process one sample in plain floats; return the estimate as a list.
+
+        The live path: the same recurrence and matrices as :meth:`run`, without
+        the array set-up that dominates the cost of one sample (equal to ``run``
+        to rounding, see test_observer).
+        """
+        s = self.system
+        gy = (0.0,) * s.n if self._g_zero else s.g_one(y, u)
+        z = list(u) + list(y) + [tau]
+        w = [gi + sum(map(mul, row, z)) for gi, row in zip(gy, self._BG)]
+        if self.x is None:
+            x = self.initial_state(np.asarray(y, dtype=float)).tolist()
+        else:
+            if not t > self.t:
+                raise ValueError(f't: {t!r} does not follow the last sample time {self.t!r}')
+            dt_ns = max(int(round((t - self.t) * 1e9)), 1)
+            if self._steady is None or self._steady[0] != dt_ns:
+                self._steady = (dt_ns, self._disc.row_one(dt_ns).tolist(), 1e9 / dt_ns)
+            _, R, inv_dt = self._steady
+            wp = self._w
+            v = list(self.x) + list(wp) + [(a - b) * inv_dt for a, b in zip(w, wp)]
+            x = [sum(map(mul, row, v)) for row in R]
+        self.x = x
+        self.t = t
+        self._w = w
+        self._last = (y, u, tau)
+        return x

@@ -101,6 +101,14 @@ class SampleStream:
         return self.estimator.process({k: np.array([s[k] for s in samples], dtype=float)
                                        for k in keys})
 
+    def process_one(self, sample: Dict[str, float]) -> Optional[Dict[str, float]]:
+        """Estimate from one assembled sample (the live path).
+
+        Return the physical estimate, or None when the estimator skipped it
+        (counted); equal to ``process([sample])``.
+        """
+        return self.estimator.process_one(sample)
+
     def reset(self) -> EstimateBatch:
         """Forget the estimate and re-initialise it from the latest sample, if any."""
         self.estimator.reset()

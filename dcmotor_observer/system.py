@@ -17,17 +17,23 @@ imports ROS: the nodes and the offline tools build on these objects.
 """
 
 from dataclasses import dataclass, field
-from typing import Callable, Tuple
+import math
+from typing import Callable, Sequence, Tuple
 
 import numpy as np
 
-# g(Y, U) -> N x n; Y is N x m (outputs in observer coordinates), U is N x r.
-Injection = Callable[[np.ndarray, np.ndarray], np.ndarray]
+# g in column form: g(y, u, xp) -> n columns. y holds the m outputs (observer coordinates),
+# u the r inputs, each either an array of N samples (xp = numpy) or one float (xp = math);
+# a column may be the constant 0.0. One formula serves the batch and the single-sample path.
+Injection = Callable[[Sequence, Sequence, object], Sequence]
 
 
 def _zero_injection(n: int) -> Injection:
-    def g(Y, U):
-        return np.zeros((np.shape(Y)[0], n))
+    zeros = (0.0,) * n
+
+    def g(y, u, xp):
+        return zeros
+    g.is_zero = True
     return g
 
 
@@ -35,16 +41,16 @@ def _zero_injection(n: int) -> Injection:
 class OutputInjectionSystem:
     """x' = A x + B u + g(Cx, u) + Z tau, y = C x: the paper's form (1).
 
-    ``g`` is vectorised: it maps an N x m array of outputs and an N x r array
-    of inputs to the N x n array of g(y_k, u_k). ``Z`` is n x 1: it carries the
-    load input tau = M_Z / J [rad/s^2] (eq. (21), (28), (37)).
+    ``g_columns`` is g in column form (see ``Injection``): ``g(Y, U)`` evaluates it
+    on N x m and N x r arrays, ``g_one(y, u)`` on one sample of plain floats.
+    ``Z`` is n x 1: it carries the load input tau = M_Z / J [rad/s^2] (eq. (21), (28), (37)).
     """
 
     A: np.ndarray
     B: np.ndarray
     C: np.ndarray
     Z: np.ndarray
-    g: Injection
+    g_columns: Injection
     state_names: Tuple[str, ...]
     output_names: Tuple[str, ...]
     input_names: Tuple[str, ...]
@@ -88,6 +94,22 @@ class OutputInjectionSystem:
         """Number of outputs."""
         return self.C.shape[0]
 
+    def g(self, Y: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Return the injection for N samples: N x m outputs, N x r inputs -> N x n."""
+        Y = np.asarray(Y, dtype=float)
+        U = np.asarray(U, dtype=float)
+        N = Y.shape[0]
+        cols = self.g_columns([Y[:, j] for j in range(Y.shape[1])],
+                              [U[:, j] for j in range(U.shape[1])], np)
+        out = np.empty((N, self.n))
+        for i, c in enumerate(cols):
+            out[:, i] = c
+        return out
+
+    def g_one(self, y: Sequence[float], u: Sequence[float]) -> Sequence[float]:
+        """Return g(y, u) of one sample, in plain floats (the live path)."""
+        return self.g_columns(y, u, math)
+
     def error_matrix(self, G: np.ndarray) -> np.ndarray:
         """Return the error matrix A - G C of eq. (3)."""
         G = np.asarray(G, dtype=float)
@@ -125,14 +147,15 @@ class OutputInjectionSystem:
         B = np.vstack([self.B, np.zeros((1, self.B.shape[1]))])
         C = np.hstack([self.C, np.zeros((self.m, 1))])
         Z = np.vstack([self.Z, [[0.0]]])
-        g0 = self.g
+        g0 = self.g_columns
 
-        def g(Y, U):
-            return np.hstack([g0(Y, U), np.zeros((np.shape(Y)[0], 1))])
+        def g(y, u, xp):
+            return tuple(g0(y, u, xp)) + (0.0,)
+        g.is_zero = getattr(g0, 'is_zero', False)
 
         units = self.state_units + ('rad/s^2',) if self.state_units else ()
         return OutputInjectionSystem(
-            A=A, B=B, C=C, Z=Z, g=g,
+            A=A, B=B, C=C, Z=Z, g_columns=g,
             state_names=self.state_names + ('load_accel',),
             output_names=self.output_names, input_names=self.input_names,
             state_units=units)

@@ -42,9 +42,12 @@ def spin_for(executor: SingleThreadedExecutor, seconds: float) -> None:
 class NodeProcess:
     """A node run as its own process, as ``ros2 run`` would (python -m module --ros-args ...)."""
 
-    def __init__(self, module: str, *ros_args: str):
-        """Start the process; it inherits this test's ROS_DOMAIN_ID and LOCALHOST range."""
-        cmd = [sys.executable, '-m', f'dcmotor_observer.nodes.{module}', '--ros-args',
+    def __init__(self, module: str, *ros_args: str, args=()):
+        """Start the process; it inherits this test's ROS_DOMAIN_ID and LOCALHOST range.
+
+        args go before --ros-args (e.g. --executor events), ros_args after it.
+        """
+        cmd = [sys.executable, '-m', f'dcmotor_observer.nodes.{module}', *args, '--ros-args',
                *ros_args]
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True,

@@ -140,3 +140,23 @@ def test_a_design_change_applies_to_the_next_initialisation_too():
     e.reset()
     r = e.process(_sig() | {'t': np.arange(10) * 1e-3 + 1.0})
     assert r.physical['velocity'][0] == 5.0
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.sampled_from([CTMS, SERIES, FIELD]), st.integers(1, 25), st.data())
+def test_property_single_sample_path_equals_the_batch(p, n, data):
+    """process_one (the live node) and process (the replay): same skips, events, estimates."""
+    t = np.cumsum(data.draw(arrays(np.float64, n, elements=st.one_of(
+        st.floats(-2e-3, 2e-2), st.just(0.0), st.just(0.7), st.just(-1.5)))))
+    batch_e, one_e = _est(p), _est(p)
+    sig = {'t': t}
+    for name in batch_e.required:
+        sig[name] = data.draw(arrays(np.float64, n, elements=st.one_of(
+            st.floats(-10, 10), st.just(np.nan), st.just(1e9), st.just(0.0))))
+    r = batch_e.process(sig)
+    ones = [one_e.process_one({k: float(v[i]) for k, v in sig.items()}) for i in range(n)]
+    assert [i for i, x in enumerate(ones) if x is not None] == list(r.index)
+    assert batch_e.counts == one_e.counts and batch_e.events == one_e.events
+    for j, i in enumerate(r.index):
+        for k, v in r.physical.items():
+            assert np.isclose(ones[i][k], v[j], rtol=1e-9, atol=1e-9), (k, i)

@@ -162,3 +162,30 @@ def test_times_must_increase():
     o.step(1.0, [0, 0], [0])
     with pytest.raises(ValueError, match='does not follow'):
         o.step(1.0, [0, 0], [0])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 200_000_000), st.sampled_from(['paper', 'stiff']))
+def test_property_grid_discretisation_equals_expm_at_any_dt(dt_ns, case):
+    """Jittered live dts: R(k grid) exp(H d) by its Taylor series equals the exact expm."""
+    from dcmotor_observer.observer import _Discretisation, foh_rows
+    m = make_observer_model(CTMS)
+    gains = m.paper_gains if case == 'paper' else (4e5, 3e5)  # |H| large: the exact fallback
+    obs = ObserverDesign(m, gains=gains).make_observer()
+    disc = _Discretisation(obs.M, 16)
+    exact = foh_rows(obs.M, np.array([dt_ns * 1e-9]))[0]
+    for R in (disc.rows(np.array([dt_ns]))[0], disc.row_one(dt_ns)):
+        assert np.allclose(R, exact, rtol=1e-12, atol=1e-13 * np.abs(exact).max())
+
+
+def test_step_one_with_jittered_stamps_equals_the_batch():
+    rng = np.random.default_rng(3)
+    m = make_observer_model(CTMS)
+    design = ObserverDesign(m, gains=m.paper_gains)
+    t = np.cumsum(np.concatenate([[0.0], 1e-3 + rng.uniform(-2e-4, 2e-4, 400)]))
+    Y = np.column_stack([np.sin(t), 0.5 + 0.1 * np.cos(3 * t)])
+    U = np.column_stack([6.0 + np.sin(5 * t)])
+    batch = design.make_observer().run(t, Y, U)
+    o = design.make_observer()
+    one = np.array([o.step_one(float(t[k]), Y[k].tolist(), U[k].tolist()) for k in range(len(t))])
+    assert np.allclose(batch, one, rtol=1e-12, atol=1e-12)

@@ -72,11 +72,12 @@ def test_in_process_estimate_converges_to_the_truth(ros):
         n.destroy_node()
 
 
-def test_separate_processes_with_the_same_params_file(ros):
+@pytest.mark.parametrize('executor', ['single', 'events'])
+def test_separate_processes_with_the_same_params_file(ros, executor):
     cfg = os.path.join(ROOT, 'config', 'series_chiasson_mehta.yaml')
     lis = Listener()
     ros.add_node(lis)
-    obs = NodeProcess('observer_node', '--params-file', cfg)
+    obs = NodeProcess('observer_node', '--params-file', cfg, args=('--executor', executor))
     sim = None
     try:
         assert spin_until(ros, lambda: lis.count_publishers('estimate') > 0, 30.0)
@@ -94,6 +95,27 @@ def test_separate_processes_with_the_same_params_file(ros):
     assert np.sqrt(np.mean(err[t > 1.5] ** 2)) < 0.5, out
     st = lis.last_diag()
     assert 'certificate.contracting' in _diag_values(st)
+
+
+def test_optional_outputs_follow_their_parameters_at_runtime(ros):
+    sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    obs = ObserverNode(parameter_overrides=overrides(
+        'ctms_pm_motor.yaml', io__publish_velocity=False, io__publish_signal_estimates=False))
+    lis = Listener()
+    got = {'velocity': 0, 'estimate/armature_current': 0}
+    for topic in got:
+        lis.create_subscription(Float64, topic,
+                                lambda m, t=topic: got.__setitem__(t, got[t] + 1), SENSOR_QOS)
+    for n in (sim, obs, lis):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: len(lis.estimate) > 500, 30.0)
+    assert got == {'velocity': 0, 'estimate/armature_current': 0}  # off: the estimate only
+    result = obs.set_parameters([Parameter('io.publish_velocity', value=True),
+                                 Parameter('io.publish_signal_estimates', value=True)])
+    assert all(r.successful for r in result)
+    assert spin_until(ros, lambda: min(got.values()) > 200, 30.0), got
+    for n in (sim, obs, lis):
+        n.destroy_node()
 
 
 def _param_clients(node):

@@ -1,7 +1,7 @@
 """Message <-> core conversions: stamps to seconds, estimates and certificates to messages."""
 
 import math
-from typing import Dict, List
+from typing import Dict, List, Optional
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
@@ -26,15 +26,18 @@ def to_stamp(ns: int) -> Time:
     return Time(sec=int(ns // NS), nanosec=int(ns % NS))
 
 
-def estimate_joint_state(ns: int, joint: str, physical: Dict[str, float]) -> JointState:
+def estimate_joint_state(ns: int, joint: str, physical: Dict[str, float],
+                         msg: Optional[JointState] = None) -> JointState:
     """Return the estimate as JointState: position (if estimated), velocity, effort = load.
 
     effort carries the estimated load torque [N*m] when the load is
     estimated, else it is empty. The sensorless (field-controlled) observer
-    estimates no position: position is then empty.
+    estimates no position: position is then empty. ``msg``, if given, is filled
+    and returned (a publisher copies a message when it publishes it).
     """
-    msg = JointState()
-    msg.header.stamp = to_stamp(ns)
+    msg = JointState() if msg is None else msg
+    msg.header.stamp.sec = int(ns // NS)
+    msg.header.stamp.nanosec = int(ns % NS)
     msg.name = [joint]
     if 'position' in physical:
         msg.position = [float(physical['position'])]

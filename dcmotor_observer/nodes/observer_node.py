@@ -8,12 +8,13 @@ Subscribes (sensor-data QoS, all remappable):
   field_voltage     std_msgs/Float64 [V]    (field motor)
   load_torque       std_msgs/Float64 [N*m]  known load, optional (default 0)
 Publishes:
-  velocity          std_msgs/Float64 [rad/s]
+  velocity          std_msgs/Float64 [rad/s] (io.publish_velocity)
   estimate          sensor_msgs/JointState  position [rad], velocity [rad/s], effort =
                                             estimated load [N*m] (estimate_load), stamped
                                             with the measurement time
   estimate/armature_current, estimate/field_current, estimate/load_torque
                     std_msgs/Float64 [A], [A], [N*m], where the model estimates them
+                    (io.publish_signal_estimates)
   /diagnostics      diagnostic_msgs/DiagnosticArray
 Service:
   ~/reset           std_srvs/Trigger: re-initialise from the latest measurements
@@ -25,6 +26,7 @@ same code the offline replay runs. The node only translates.
 import argparse
 from collections import Counter
 import functools
+import gc
 import math
 import sys
 from typing import Dict, Optional
@@ -95,6 +97,7 @@ class ObserverNode(Node):
         self._pub_scalar = {name: self.create_publisher(Float64, f'estimate/{name}', qos)
                             for name in ESTIMATED_SIGNALS}
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._out, self._out_estimate = Float64(), JointState()  # reused: publish copies
         self.create_service(Trigger, '~/reset', self._on_reset)
         self._diag_period = cfg['io.diagnostic_period']
         self.create_timer(self._diag_period, self.publish_diagnostics)
@@ -130,22 +133,33 @@ class ObserverNode(Node):
     def _handle(self, sample, skips_before: int) -> None:
         self._period_skips += sum(self.stream.skips.values()) - skips_before
         if sample is not None:
-            self._publish(self.stream.process([sample]), sample['stamp_ns'])
+            phys = self.stream.process_one(sample)
+            if phys is None:
+                self._period_skips += 1
+            else:
+                self._publish_estimate(phys, sample['stamp_ns'])
 
     def _publish(self, batch, ns: int) -> None:
         self._period_skips += len(batch.skipped)
-        if len(batch.index) == 0:
-            return
-        phys = {k: float(v[0]) for k, v in batch.physical.items()}
+        if len(batch.index):
+            self._publish_estimate({k: float(v[-1]) for k, v in batch.physical.items()}, ns)
+
+    def _publish_estimate(self, phys: Dict[str, float], ns: int) -> None:
         if not all(math.isfinite(v) for v in phys.values()):
             self.stream.skips['nonfinite_estimate'] += 1  # cannot happen: the core checks
             return
         self._period_accepted += 1
-        self._pub_velocity.publish(Float64(data=phys['velocity']))
-        self._pub_estimate.publish(estimate_joint_state(ns, self._joint, phys))
-        for name, pub in self._pub_scalar.items():
-            if name in phys:
-                pub.publish(Float64(data=phys[name]))
+        out = self._out
+        if self._cfg['io.publish_velocity']:
+            out.data = phys['velocity']
+            self._pub_velocity.publish(out)
+        self._pub_estimate.publish(estimate_joint_state(ns, self._joint, phys,
+                                                        self._out_estimate))
+        if self._cfg['io.publish_signal_estimates']:
+            for name, pub in self._pub_scalar.items():
+                if name in phys:
+                    out.data = phys[name]
+                    pub.publish(out)
         self.published += 1
 
     def _on_reset(self, request, response):
@@ -277,6 +291,20 @@ def make_executor(kind: str):
     return SingleThreadedExecutor()
 
 
+def spin(executor) -> None:
+    """Spin until shutdown.
+
+    The EventsExecutor of the Jazzy rclpy wheels (7.1.x) runs no callback in ``spin()``
+    (it loops at full CPU; measured here), while its ``spin_once`` works: so it is
+    driven by ``spin_once`` with a timeout, which also lets shutdown end the loop.
+    """
+    if isinstance(executor, SingleThreadedExecutor):
+        executor.spin()
+        return
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+
+
 def run(node_factory, argv=None) -> int:
     """Spin a node in the ros2/demos style; return the exit status."""
     args = rclpy.utilities.remove_ros_args(argv if argv is not None else sys.argv)[1:]
@@ -289,9 +317,12 @@ def run(node_factory, argv=None) -> int:
     status = 0
     try:
         node = node_factory()
+        # the start-up objects (rclpy, numpy, scipy: ~60,000) never become garbage: moved
+        # out of the collector's reach, its passes get cheaper (8 us of 49 per sample here)
+        gc.freeze()
         executor = make_executor(opts.executor)
         executor.add_node(node)
-        executor.spin()
+        spin(executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupError as e:
