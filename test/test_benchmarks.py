@@ -22,6 +22,11 @@ def test_benchmarks_quick_mode_writes_a_full_report(tmp_path):
     rows = [line for line in text.splitlines() if line.startswith('| armature (CTMS)')]
     assert len(rows) == 2 and all('nan' not in row for row in rows)
     assert 'filterpy / batch' in text
+    # the live part ran three processes per node and filled its rows from real runs
+    live = text[text.index('## Live node'):]
+    for node in ('relay', 'observer', 'observer, estimate only'):
+        row = next(line for line in live.splitlines() if line.startswith(f'| single | {node} |'))
+        assert 'nan' not in row and '/2000 |' in row, row
 
 
 @pytest.mark.soak
