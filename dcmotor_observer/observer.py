@@ -108,6 +108,7 @@ class _Discretisation:
             for j in range(1, self.order + 1):
                 P.append(P[-1] @ self.H / j)
             self.powers = np.stack(P)  # H^j / j!
+            self._exponents = np.arange(self.order + 1)
 
     def _grid(self, keys: list) -> list:
         """Return the P stacks ((J+1) x n x 3n) of grid points k, computing the missing."""
@@ -125,14 +126,30 @@ class _Discretisation:
 
     def row_one(self, dt_ns: int) -> np.ndarray:
         """Return R (n x 3n) for one integer dt [ns]: :meth:`rows` without the batching."""
+        P, pw = self.poly_one(dt_ns)
+        if pw is None:
+            return P
+        return (pw @ P.reshape(len(pw), -1)).reshape(self.n, 3 * self.n)
+
+    def poly_one(self, dt_ns: int):
+        """Return (R, None) when R(dt) is a cached or exact matrix, else (P, d^j).
+
+        P is the (J+1) x n x 3n stack of the grid point and d^j the powers of the
+        offset, so that R(dt) v = sum_j d^j (P_j v): the live step multiplies
+        the state vector, not the matrices.
+        """
         k = (dt_ns + GRID_NS // 2) // GRID_NS
         if self.order is None or k == 0:
-            return foh_rows(self.M, np.array([dt_ns * 1e-9]))[0]
+            return foh_rows(self.M, np.array([dt_ns * 1e-9]))[0], None
+        P = self.cache.get(k)
+        if P is None:
+            P = self._grid([k])[0]
+        else:
+            self.cache.move_to_end(k)
         d = (dt_ns - k * GRID_NS) * 1e-9
-        P = self._grid([k])[0]
         if d == 0:
-            return P[0]
-        return np.tensordot(d ** np.arange(self.order + 1), P, 1)
+            return P[0], None
+        return P, d ** self._exponents
 
     def rows(self, dt_ns: np.ndarray) -> np.ndarray:
         """Return R (N x n x 3n) for integer dts [ns]."""
@@ -295,11 +312,18 @@ class Observer:
                 raise ValueError(f't: {t!r} does not follow the last sample time {self.t!r}')
             dt_ns = max(int(round((t - self.t) * 1e9)), 1)
             if self._steady is None or self._steady[0] != dt_ns:
-                self._steady = (dt_ns, self._disc.row_one(dt_ns).tolist(), 1e9 / dt_ns)
-            _, R, inv_dt = self._steady
+                P, pw = self._disc.poly_one(dt_ns)
+                if pw is None:  # a steady rate: R as lists, for plain-float products
+                    self._steady = (dt_ns, P.tolist(), 1e9 / dt_ns, None)
+                else:  # jitter: R(dt) v = sum_j d^j P_j v, in two small products
+                    self._steady = (dt_ns, P.reshape(-1, 3 * s.n), 1e9 / dt_ns, pw)
+            _, R, inv_dt, pw = self._steady
             wp = self._w
             v = list(self.x) + list(wp) + [(a - b) * inv_dt for a, b in zip(w, wp)]
-            x = [sum(map(mul, row, v)) for row in R]
+            if pw is None:
+                x = [sum(map(mul, row, v)) for row in R]
+            else:
+                x = (pw @ (R @ v).reshape(len(pw), s.n)).tolist()
         self.x = x
         self.t = t
         self._w = w

@@ -19,8 +19,10 @@ def test_benchmarks_quick_mode_writes_a_full_report(tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     text = out.read_text()
     assert '## Accuracy' in text and '## Speed' in text
-    rows = [line for line in text.splitlines() if line.startswith('| armature (CTMS)')]
+    accuracy = text[text.index('## Accuracy'):text.index('Picked on the tuning run')]
+    rows = [line for line in accuracy.splitlines() if line.startswith('| armature (CTMS)')]
     assert len(rows) == 2 and all('nan' not in row for row in rows)
+    assert all(row.count('certified') == 3 for row in rows)  # paper, auto, auto+load
     assert 'filterpy / batch' in text
     # the live part ran three processes per node and filled its rows from real runs
     live = text[text.index('## Live node'):]

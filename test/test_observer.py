@@ -174,8 +174,10 @@ def test_property_grid_discretisation_equals_expm_at_any_dt(dt_ns, case):
     obs = ObserverDesign(m, gains=gains).make_observer()
     disc = _Discretisation(obs.M, 16)
     exact = foh_rows(obs.M, np.array([dt_ns * 1e-9]))[0]
+    # expm itself is accurate to about eps ||M dt|| (scaling and squaring): the tolerance
+    tol = 1e-14 * max(1.0, np.linalg.norm(obs.M, 2) * dt_ns * 1e-9) * np.abs(exact).max()
     for R in (disc.rows(np.array([dt_ns]))[0], disc.row_one(dt_ns)):
-        assert np.allclose(R, exact, rtol=1e-12, atol=1e-13 * np.abs(exact).max())
+        assert np.allclose(R, exact, rtol=0, atol=tol)
 
 
 def test_step_one_with_jittered_stamps_equals_the_batch():

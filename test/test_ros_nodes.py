@@ -91,7 +91,10 @@ def test_separate_processes_with_the_same_params_file(ros, executor):
         out = obs.stop() + (sim.stop() if sim else '')
     keys, err = lis.matched_error()
     t = (keys - min(lis.truth)) * 1e-9
-    assert np.sum(t > 1.5) > 100, (len(keys), out)
+    seen = (len(keys), len(lis.estimate), len(lis.truth),
+            (max(lis.estimate) - min(lis.estimate)) * 1e-9,
+            (max(lis.truth) - min(lis.truth)) * 1e-9)
+    assert np.sum(t > 1.5) > 100, (executor, seen, out)
     assert np.sqrt(np.mean(err[t > 1.5] ** 2)) < 0.5, out
     st = lis.last_diag()
     assert 'certificate.contracting' in _diag_values(st)
