@@ -15,8 +15,10 @@ e_k = Phi e_{k-1} + r_k: Phi = exp((A - GC) dt) keeps the certificate,
 ||Phi|| <= exp(mu dt) (Definition 1), and r_k = O(dt^3) is the local error of
 interpolating y and u linearly between samples (zero when they are linear).
 
-``Observer.run`` processes whole arrays; ``Observer.step`` is ``run`` on one
-sample: one code path, equal results.
+``Observer.run`` processes whole arrays (the replay); ``Observer.step_one`` one
+sample in plain floats (the live node), with the same matrices from the same cache:
+equal to rounding (test_observer). The matrices come from :class:`_Discretisation`:
+one expm per 1 us of dt, corrected to the exact dt.
 """
 
 from collections import OrderedDict
