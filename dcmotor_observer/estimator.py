@@ -217,7 +217,7 @@ class Estimator:
         N = len(np.atleast_1d(sig['t']))
         reasons: List[Optional[str]] = [None] * N
         bad = np.zeros(N, dtype=bool)
-        for name, kind, bound in self.rules():
+        for name, kind, bound in self._rules_cache:
             if kind == 'missing':
                 mask = np.full(N, name not in sig)
             elif name not in sig:
