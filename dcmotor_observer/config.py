@@ -172,6 +172,9 @@ _SPECS = [
     _p('simulator.wait_for_subscriber', bool, True, '', 'start the clock only once '
        'joint_states (or armature_current) has a subscriber, so no sample is lost to '
        'discovery', runtime=False),
+    _p('simulator.wait_for_truth_subscriber', bool, False, '', 'also wait until true_state '
+       'has a subscriber (the demo sets it, so that its comparison misses no sample)',
+       runtime=False),
     _p('simulator.encoder_counts_per_rev', int, 4096, '', 'encoder resolution (0: ideal)',
        low=0, runtime=False),
     _p('simulator.current_noise_std', float, 0.0, 'A', 'white noise on measured currents',

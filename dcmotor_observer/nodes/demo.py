@@ -78,7 +78,9 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5) -> dic
     while time.monotonic() < deadline and mon.count_publishers('estimate') == 0:
         rclpy.spin_once(mon, timeout_sec=0.05)
     procs.append(subprocess.Popen(_node_cmd('simulator_node', config,
-                                            [f'simulator.duration:={duration}']), env=env))
+                                            [f'simulator.duration:={duration}',
+                                             'simulator.wait_for_truth_subscriber:=true']),
+                                  env=env))
     try:
         end = time.monotonic() + duration / cfg['simulator.speed'] + 30.0
         while time.monotonic() < end:

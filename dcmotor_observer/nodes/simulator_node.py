@@ -79,6 +79,7 @@ class SimulatorNode(Node):
                     Float64, topic, lambda m, n=name: self.sim.command(n, m.data), 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait = cfg['simulator.wait_for_subscriber']
+        self._wait_truth = cfg['simulator.wait_for_truth_subscriber']
         self._start = None
         self._k = 0
         self.finished = False
@@ -95,6 +96,8 @@ class SimulatorNode(Node):
             if self._wait and not (self._pub_joint.get_subscription_count() or
                                    self._pub['armature_current'].get_subscription_count()):
                 return  # nobody listens yet: do not let time run
+            if self._wait_truth and not self._pub_true.get_subscription_count():
+                return  # a monitor of the truth (the demo) has not matched yet
             self._start = now
         target = (now - self._start) / NS * self._speed
         while self._k * self._dt <= target + 1e-12:
