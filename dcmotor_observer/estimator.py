@@ -291,10 +291,14 @@ class Estimator:
         if action == 'new':
             obs.reset()
             self.events[label] += 1
-        y, u, tau = self.design.model.measure_one(sample)
-        s = obs.step_one(sample['t'], y, u, tau)
-        phys = self.design.physical_one(s, sample)
-        if not all(math.isfinite(v) for v in phys.values()):
+        try:
+            y, u, tau = self.design.model.measure_one(sample)
+            s = obs.step_one(sample['t'], y, u, tau)
+            phys = self.design.physical_one(s, sample)
+            finite = all(math.isfinite(v) for v in phys.values())
+        except (ArithmeticError, ValueError):  # math.exp overflow where numpy gives inf
+            finite = False
+        if not finite:
             self._skipped('nonfinite_estimate')  # see process()
             obs.reset()
             return None

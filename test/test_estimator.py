@@ -160,3 +160,14 @@ def test_property_single_sample_path_equals_the_batch(p, n, data):
     for j, i in enumerate(r.index):
         for k, v in r.physical.items():
             assert np.isclose(ones[i][k], v[j], rtol=1e-9, atol=1e-9), (k, i)
+
+
+def test_an_overflowing_single_sample_estimate_is_skipped_and_restarted_not_raised():
+    # math.exp raises OverflowError where numpy gives inf: the live path must not raise
+    e = _est(SERIES)
+    s = {'t': 0.0, 'position': 0.0, 'armature_current': 1.0, 'armature_voltage': 1.0}
+    assert e.process_one(s) is not None
+    e.observer.x = [0.0, 5000.0, 0.0]  # ln|i| estimate far off: exp(...) overflows
+    assert e.process_one(dict(s, t=1e-3)) is None
+    assert e.counts['nonfinite_estimate'] == 1
+    assert e.process_one(dict(s, t=2e-3)) is not None and e.events['init'] == 2
