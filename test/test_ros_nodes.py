@@ -72,8 +72,23 @@ def test_in_process_estimate_converges_to_the_truth(ros):
         n.destroy_node()
 
 
-@pytest.mark.parametrize('executor', ['single', 'events'])
-def test_separate_processes_with_the_same_params_file(ros, executor):
+def _replica_truth(cfg_path: str, rate: float, n: int) -> np.ndarray:
+    """The simulator node's true velocity at samples 0..n-1, recomputed in the core.
+
+    The node steps PlantSimulator.step_rk4 at k / rate; the same calls here give the
+    same numbers, so a test does not depend on receiving every true_state message.
+    """
+    from dcmotor_observer.config import load_config
+    from dcmotor_observer.simulation import PlantSimulator
+    cfg = load_config(cfg_path)
+    sim = PlantSimulator(cfg.plant(), cfg.plant_initial_state(), cfg.plant_inputs(),
+                         cfg.profile('simulator.load'))
+    xs = [sim.x.copy()] + [sim.step_rk4(k / rate) for k in range(1, n)]
+    return np.array([x[-1] for x in xs])
+
+
+def test_separate_processes_with_the_same_params_file(ros):
+    executor = 'single'
     cfg = os.path.join(ROOT, 'config', 'series_chiasson_mehta.yaml')
     lis = Listener()
     ros.add_node(lis)
@@ -89,15 +104,63 @@ def test_separate_processes_with_the_same_params_file(ros, executor):
         spin_for(ros, 1.5)
     finally:
         out = obs.stop() + (sim.stop() if sim else '')
-    keys, err = lis.matched_error()
-    t = (keys - min(lis.truth)) * 1e-9
-    seen = (len(keys), len(lis.estimate), len(lis.truth),
-            (max(lis.estimate) - min(lis.estimate)) * 1e-9,
-            (max(lis.truth) - min(lis.truth)) * 1e-9)
-    assert np.sum(t > 1.5) > 100, (executor, seen, out)
+    # The truth: the true_state messages that arrived, checked against the simulator's
+    # own computation replayed here, which then gives the truth at every estimate's
+    # stamp. Now and then (about 1 run in 10 here) this listener gets only 0.44-0.49 s
+    # worth of the run's true_state (112-124 of 751), while the observer gets every
+    # sample and all 751 estimates arrive: a DDS delivery problem between the simulator
+    # and the test process (cause not found), not the observer's.
+    first = min(lis.truth)  # sample k = j of the run: the first true_state received
+    replica = _replica_truth(cfg, 250.0, 800)
+    got = {round((ns - first) / 4e6): w for ns, w in lis.truth.items()}
+    assert len(got) > 50, (len(got), out)
+    offsets = np.array([round((ns - first) / 4e6) for ns in sorted(lis.estimate)])
+    # the simulator waits for the observer, so its first estimate is sample 0 (or 1, if
+    # DDS dropped the very first); the received truth must then match the replica
+    j0 = -int(offsets.min())
+    j = next((j for j in range(j0, j0 + 3)
+              if max(abs(replica[k + j] - w) for k, w in got.items()) < 1e-9), None)
+    assert j is not None, 'the replica does not reproduce the simulator node'
+    ks = offsets + j
+    w_hat = np.array([lis.estimate[ns] for ns in sorted(lis.estimate)])
+    assert len(ks) > 700 and ks.min() >= 0 and ks.max() < len(replica), (len(ks), out)
+    t = ks / 250.0
+    err = w_hat - replica[ks]
+    assert np.sum(t > 1.5) > 300, (executor, len(ks), len(lis.truth), out)
     assert np.sqrt(np.mean(err[t > 1.5] ** 2)) < 0.5, out
     st = lis.last_diag()
     assert 'certificate.contracting' in _diag_values(st)
+
+
+def test_events_executor_process_estimates_every_sample_and_stops_on_sigint(ros):
+    """--executor events: the node runs its callbacks (rclpy 7.1.x's spin() did not)."""
+    cfg = os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml')
+    lis = Listener()
+    ros.add_node(lis)
+    obs = NodeProcess('observer_node', '--params-file', cfg, args=('--executor', 'events'))
+    try:
+        pubs = driver(ros, {'joint_states': JointState, 'armature_current': Float64,
+                            'armature_voltage': Float64})
+        # our publishers see the node's subscriptions; let the node see our publishers
+        # too (a best-effort reader drops data of a writer it has not matched yet)
+        spin_for(ros, 1.0)
+        for k in range(300):
+            pubs['armature_voltage'].publish(Float64(data=1.0))
+            pubs['armature_current'].publish(Float64(data=0.1))
+            msg = JointState(name=['motor_joint'], position=[0.001 * k])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = 1 + k // 1000, (k % 1000) * 10**6
+            pubs['joint_states'].publish(msg)
+            spin_for(ros, 0.003)
+        assert spin_until(ros, lambda: len(lis.estimate) >= 300, 20.0), len(lis.estimate)
+
+        def accepted():
+            diags = [d for d in lis.diags if 'velocity observer' in d.name]
+            return diags and _diag_values(diags[-1])['samples.accepted']
+        assert spin_until(ros, lambda: accepted() == '300', 5.0), accepted()
+    finally:
+        out = obs.stop()
+    assert obs.proc.returncode == 0, out
+    assert 'Traceback' not in out, out
 
 
 def test_optional_outputs_follow_their_parameters_at_runtime(ros):
