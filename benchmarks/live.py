@@ -11,7 +11,7 @@ processes, so that no GIL is shared:
   source  publishes the held inputs, then joint_states stamped with the send time
           (time.time_ns), at a fixed rate for a fixed time
   DUT     the observer node (python -m dcmotor_observer.nodes.observer_node) or the relay
-  sink    records receive time - stamp of every output (EventsExecutor, cheap) and the
+  sink    records receive time - stamp of every output (SingleThreadedExecutor) and the
           DUT's count of processed samples from its /diagnostics
 
 Reported per DUT and executor: at 1 kHz the latency (sink receive - source stamp) p50/p99,

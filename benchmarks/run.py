@@ -3,16 +3,19 @@
     python benchmarks/run.py [--quick] [--out BENCHMARKS.md]
 
 Every comparison runs side by side in one process on the same data; speed is reported
-as ratios (machines are noisy). --quick (CI) uses short runs: it proves the scripts
+as ratios (machines are noisy). The live-node part is benchmarks/live.py (three
+processes per run; --no-live skips it). --quick (CI) uses short runs: it proves the scripts
 work, its numbers are not the ones to quote.
 
 Accuracy, per motor and scenario (encoder 4096 counts/rev, current noise, voltage
 square wave; an unmodelled load step; a motor parameter J off by +-20 %): velocity RMSE
 and maximum error after the initial transient (t > 0.5 s), and the peak of
-||e(t)|| / ||e(0)|| (plain norm, observer coordinates) for
+||e(t)|| / ||e(0)|| (in the norm a design is certified in, ||T e||, and in the plain norm
+of the observer coordinates) for
   paper        this package, the paper's gains (26)/(31)/(41)
-  auto         this package, auto-tuned in the lyapunov norm
-  auto+load    this package, auto-tuned with load estimation
+  auto         this package, auto-tuned in the lyapunov norm; its bandwidth bound the
+               best of pi/(10 dt) x 1, 1/2, 1/4, 1/8 on the tuning run
+  auto+load    this package, auto-tuned with load estimation, the bound picked alike
   fd           backward finite difference of the encoder
   fd+lowpass   fd through a first-order low-pass, cutoff the best of a sweep on this run
   luenberger   the same output-injection form, G placed by python-control's place at the
