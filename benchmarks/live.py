@@ -43,6 +43,7 @@ ROOT = os.path.dirname(HERE)
 CONFIG = os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml')
 HELD = ('armature_current', 'armature_voltage')
 CLK_TCK = os.sysconf('SC_CLK_TCK')
+sys.path.insert(0, ROOT)  # the roles import the package from this checkout
 # the nodes under test: the relay, the observer as configured (estimate, velocity and
 # estimate/armature_current: three publishes a sample), and the observer publishing only
 # its stamped estimate (one publish a sample, as the relay)
@@ -53,7 +54,6 @@ DUTS = {'relay': None, 'observer': [],
 
 # ------------------------------------------------------------------------- roles
 def _qos():
-    sys.path.insert(0, ROOT)
     from dcmotor_observer.nodes.conversions import SENSOR_QOS
     return SENSOR_QOS
 

@@ -225,9 +225,12 @@ class Estimator:
             else:
                 v = np.asarray(sig[name], dtype=float)
                 with np.errstate(invalid='ignore'):
-                    mask = {'nonfinite': lambda: ~np.isfinite(v),
-                            'out_of_range': lambda: np.abs(v) > bound,
-                            'near_zero': lambda: np.abs(v) < bound}[kind]()
+                    if kind == 'nonfinite':
+                        mask = ~np.isfinite(v)
+                    elif kind == 'out_of_range':
+                        mask = np.abs(v) > bound
+                    else:  # near_zero
+                        mask = np.abs(v) < bound
             if mask.any():  # the usual case: nothing to mark
                 for k in np.flatnonzero(mask & ~bad):
                     reasons[k] = f'{kind}:{name}'
