@@ -36,8 +36,9 @@ setup(
             'tune = dcmotor_observer.cli:tune_main',
             'analyze = dcmotor_observer.cli:analyze_main',
             'simulate = dcmotor_observer.cli:simulate_main',
-            'replay = dcmotor_observer.cli:replay_cli_main',
-            'record = dcmotor_observer.cli:record_cli_main',
+            'replay = dcmotor_observer.cli:replay_main',
+            'record = dcmotor_observer.cli:record_main',
+            'identify = dcmotor_observer.cli:identify_main',
         ],
     },
 )

@@ -16,10 +16,11 @@
       tuning: manual
       gains: [1000.0]               # g1 [1/s]
       sample_period: 0.001
+    sensors:
+      encoder_counts_per_rev: 4096
+      current_noise_std: 0.001       # [A]
     simulator:
       rate: 1000.0
-      encoder_counts_per_rev: 4096
-      current_noise_std: 0.001
       initial_velocity: 1.0
       voltage:
         profile: square

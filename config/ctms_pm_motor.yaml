@@ -19,10 +19,11 @@
       sample_period: 0.001          # [s]
     io:
       joint_name: motor_joint
-    simulator:
-      rate: 1000.0                  # [Hz]
+    sensors:
       encoder_counts_per_rev: 4096
       current_noise_std: 0.001      # [A]
+    simulator:
+      rate: 1000.0                  # [Hz]
       initial_velocity: 1.0         # [rad/s]: spinning when the observer starts (it assumes 0)
       voltage:
         profile: square             # +-12 V at 0.5 Hz

@@ -2,7 +2,7 @@
 # eq. (32)-(41)): both currents measured, no position; s1 = it / iw.
 # Source: Modelica Standard Library DcElectricalExcitedData (BSD-3-Clause), as in
 # modelica_separately_excited.yaml, with the same chosen Bv.
-# Gains: Example 3's closed form (NOTES.md): g11 = b1 - a1 + c2 + 2|a2| gives a double
+# Gains: Example 3's closed form (docs/derivations.md): g11 = b1 - a1 + c2 + 2|a2| gives a double
 # real eigenvalue at -(c2 + |a2|) = -424.4 1/s; g22 puts the third one there too.
 /**:
   ros__parameters:
@@ -22,10 +22,15 @@
       sample_period: 0.001
     limits:
       min_abs_current: 0.01         # [A]: s1 = it / iw is guarded near iw = 0
+    io:
+      # the armature current comes as the effort of the (stamped) JointState, so every
+      # sample carries its measurement time; the field current (slow) on its own topic
+      current_source: effort
+    sensors:
+      encoder_counts_per_rev: 4096
+      current_noise_std: 0.05       # [A]
     simulator:
       rate: 1000.0
-      encoder_counts_per_rev: 4096
-      current_noise_std: 0.05
       initial_velocity: 100.0
       voltage:
         profile: constant

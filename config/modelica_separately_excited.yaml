@@ -4,7 +4,7 @@
 # 63.66 N*m; Km*Lw = 0.6366 H derived from the nominal point.
 # Friction is off in Modelica; we choose Bv = 0.004266 N*m*s/rad, i.e. 1 % of nominal
 # torque (0.6366 N*m) at nominal speed (149.2 rad/s). With so little friction the
-# spectral-norm certificate's rate is capped at Bv/J = 0.0284 1/s (NOTES.md): the error
+# spectral-norm certificate's rate is capped at Bv/J = 0.0284 1/s (docs/derivations.md): the error
 # never grows, while the eigenvalues decay at about 16.5 1/s.
 /**:
   ros__parameters:
@@ -23,10 +23,11 @@
       model: full
       tuning: paper                 # g11 = 1000, g22 = 0
       sample_period: 0.001
-    simulator:
-      rate: 1000.0
+    sensors:
       encoder_counts_per_rev: 4096
       current_noise_std: 0.05       # [A]
+    simulator:
+      rate: 1000.0
       initial_velocity: 10.0
       voltage:
         profile: step               # 100 V nominal from t = 0.0

@@ -23,10 +23,11 @@
       sample_period: 0.001
     limits:
       min_abs_current: 0.001        # [A]: ln|i| is guarded near i = 0
+    sensors:
+      encoder_counts_per_rev: 4096
+      current_noise_std: 0.005       # [A]
     simulator:
       rate: 1000.0
-      encoder_counts_per_rev: 4096
-      current_noise_std: 0.005
       initial_armature_current: 0.5
       initial_velocity: 20.0
       voltage:

@@ -1,26 +1,32 @@
 """Command line: ``python -m dcmotor_observer <verb>`` (also ``ros2 run dcmotor_observer <verb>``).
 
 Verbs:
-  tune CONFIG [--json]          the certificate of the configured observer
-  analyze --matrix M [--json]   the same certificate fields for any square matrix
+  tune CONFIG [--json]          the certificate, disturbance bound and noise prediction
+  analyze --matrix M [--json]   the certificate of any square matrix
   simulate CONFIG --duration S --out DIR
                                 plant + observer: DIR/simulation.csv and the figures
+  record CONFIG --duration S --out BAG
+                                simulate and write the simulator's topics as a bag
   replay BAG [--config C] --out DIR
                                 the observer over a recorded bag (see replay.py)
-  record CONFIG --duration S --out BAG
-                                simulate and write the measured topics as a bag
+  identify BAG [--config SEED] --out FILE
+                                the motor's data and noise model from a recorded bag
 
-No ROS needed for any of them. Exit status 2 on bad input, with a message
-naming the field, the value and the rule.
+No ROS needed for any of them. Exit status 2 on bad input, with a message naming the
+field, the value and the rule; tune and analyze exit 1 when the matrix does not contract.
 """
 
 import argparse
 import json
+import math
 import os
 import sys
 from typing import List, Optional
 
 import numpy as np
+
+from .errors import eigenvalues_text
+from .schema import NORMS
 
 
 def _fmt(v) -> str:
@@ -46,7 +52,7 @@ def certificate_fields(cert) -> dict:
 
 
 def print_certificate(fields: dict, out=sys.stdout) -> None:
-    """Print a certificate as a readable table."""
+    """Print a certificate (and, from tune, the noise and disturbance lines) as a table."""
     lines = []
     for key in ('motor', 'observer', 'structure', 'free_gains'):
         if key in fields:
@@ -54,8 +60,6 @@ def print_certificate(fields: dict, out=sys.stdout) -> None:
     for key in ('A', 'C', 'G', 'error_matrix'):
         if key in fields:
             lines += _matrix_lines(key, fields[key])
-    eig = ', '.join(f'{re:.6g}' + (f'{im:+.6g}j' if abs(im) > 0 else '')
-                    for re, im in fields['eigenvalues'])
     rows = [
         ('norm', fields['norm']),
         ('log norm (certified)', f'{_fmt(fields["log_norm"])} 1/s'),
@@ -63,7 +67,7 @@ def print_certificate(fields: dict, out=sys.stdout) -> None:
         ('Gershgorin bound', f'{_fmt(fields["gershgorin_bound"])} 1/s'),
         ('Proposition 2', f'{fields["proposition2"]} (alpha (16) = '
                           f'{_fmt(fields["proposition2_alpha"])})'),
-        ('eigenvalues', eig),
+        ('eigenvalues', eigenvalues_text(fields['eigenvalues'])),
         ('spectral abscissa', f'{_fmt(fields["spectral_abscissa"])} 1/s'),
         ('peak factor', f'{_fmt(fields["peak_factor"])} (sup_t ||exp(Mt)||_2, at t = '
                         f'{_fmt(fields["peak_time"])} s)'),
@@ -78,19 +82,58 @@ def print_certificate(fields: dict, out=sys.stdout) -> None:
                                       f'{_fmt(fields["discrete_bound"])}'))
     for c in fields.get('conditions', []):
         rows.append(('condition', c))
+    for key in ('predicted_velocity_noise_std [rad/s]', 'disturbance_bound'):
+        if key in fields:
+            rows.append((key.split(' [')[0].replace('_', ' '),
+                         _fmt(fields[key]) + (' rad/s' if '[rad/s]' in key else '')))
     lines += [f'{k:>22}: {v}' for k, v in rows]
     lines.append(f'{"verdict":>22}: {fields["reason"]}')
+    for w in fields.get('warnings', []):
+        lines.append(f'{"warning":>22}: {w}')
     out.write('\n'.join(lines) + '\n')
+
+
+def _emit(fields: dict, as_json: bool, printer) -> None:
+    if as_json:
+        json.dump(fields, sys.stdout, indent=2, default=_json_default)
+        sys.stdout.write('\n')
+    else:
+        printer(fields)
+
+
+def _json_default(v):
+    if isinstance(v, (np.floating, np.integer)):
+        return v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    return str(v)
+
+
+def _print_summary(summary: dict) -> None:
+    width = max(len(k) for k in summary)
+    for k, v in summary.items():
+        if isinstance(v, float):
+            v = f'{v:.6g}'
+        elif isinstance(v, list):
+            v = '; '.join(str(x) for x in v) if v else 'none'
+        print(f'{k:>{width}}: {v}')
+
+
+# ------------------------------------------------------------------------- verbs
 
 
 def _tune(args) -> int:
     from .config import load_config
-    cfg = load_config(args.config, args.node)
+    from .paths import config_file
+    from .report import disturbance_report, noise_report
+    cfg = load_config(config_file(args.config), args.node)
     d = cfg.design
     cert = d.certificate()
     s = d.system
     fields = {
-        'motor': cfg.motor.kind, 'observer': d.model.name, 'structure': d.model.equation,
+        'motor': cfg.motor.kind, 'observer': d.model.name,
+        'structure': 'full gain matrix (observer.tuning: auto)' if d.has_gain_matrix and
+        cfg['observer.tuning'] == 'auto' else d.model.equation,
         'free_gains': {'gains': list(d.gains), 'velocity_gain': d.velocity_gain,
                        'load_gain': d.load_gain, 'estimate_load': d.estimate_load},
         'states': list(s.state_names), 'outputs': list(s.output_names),
@@ -98,41 +141,78 @@ def _tune(args) -> int:
         'G': d.G.tolist(),
     }
     fields.update(certificate_fields(cert))
-    if args.json:
-        json.dump(fields, sys.stdout, indent=2)
-        sys.stdout.write('\n')
-    else:
-        print_certificate(fields)
+    fields.update(noise_report(cfg))
+    fields.update(disturbance_report(cfg, cert))
+    fields['warnings'] = list(cfg.warnings)
+    _emit(fields, args.json, print_certificate)
     return 0 if cert.contracting or cfg['observer.allow_non_contracting'] else 1
+
+
+def parse_matrix(text: str) -> np.ndarray:
+    """Return the JSON square matrix of --matrix, or raise ValueError saying what is wrong."""
+    try:
+        M = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f'--matrix: {text!r} is not JSON ({e.msg}); write e.g. '
+                         "'[[-1, 20], [0, -2]]'") from e
+    if not isinstance(M, list) or not M or not all(isinstance(r, list) for r in M):
+        raise ValueError(f'--matrix: {text!r} must be a non-empty list of rows, e.g. '
+                         "'[[-1, 20], [0, -2]]'")
+    n = len(M)
+    for i, row in enumerate(M):
+        if len(row) != n:
+            raise ValueError(f'--matrix: row {i + 1} has {len(row)} entries; a square matrix '
+                             f'of {n} rows needs {n} in every row')
+        for j, x in enumerate(row):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise ValueError(f'--matrix: entry ({i + 1}, {j + 1}) = {x!r} must be a '
+                                 'finite number')
+    return np.array(M, dtype=float)
+
+
+def _positive(name: str, value: Optional[float], low: float = 0.0, closed: bool = False):
+    if value is None:
+        return
+    ok = math.isfinite(value) and (value >= low if closed else value > low)
+    if not ok:
+        raise ValueError(f'{name}: {value!r} must be a finite number '
+                         f'{">=" if closed else ">"} {low:g}')
 
 
 def _analyze(args) -> int:
     from .contraction import certify
-    try:
-        M = json.loads(args.matrix)
-    except json.JSONDecodeError as e:
-        raise ValueError(f'--matrix: {args.matrix!r} is not JSON ({e.msg}); write e.g. '
-                         "'[[-1, 20], [0, -2]]'") from e
-    M = np.asarray(M, dtype=float)
-    weights = json.loads(args.weights) if args.weights else None
+    M = parse_matrix(args.matrix)
+    _positive('--dt', args.dt)
+    _positive('--max-peak', args.max_peak, 1.0, closed=True)
+    weights = None
+    if args.weights:
+        try:
+            weights = json.loads(args.weights)
+        except json.JSONDecodeError as e:
+            raise ValueError(f'--weights: {args.weights!r} is not JSON ({e.msg})') from e
+        if not isinstance(weights, list) or len(weights) != len(M) or not all(
+                isinstance(w, (int, float)) and not isinstance(w, bool) and
+                math.isfinite(w) and w > 0 for w in weights):
+            raise ValueError(f'--weights: {args.weights!r} must be a list of {len(M)} finite '
+                             'numbers > 0 (one per row of the matrix)')
+    elif args.norm == 'weighted':
+        raise ValueError('--weights: the weighted norm needs them, e.g. --weights '
+                         f"'{[1.0] * len(M)}'")
     cert = certify(M, norm=args.norm, weights=weights, max_peak=args.max_peak, dt=args.dt)
-    fields = certificate_fields(cert)
-    if args.json:
-        json.dump(fields, sys.stdout, indent=2)
-        sys.stdout.write('\n')
-    else:
-        print_certificate(fields)
-    return 0
+    _emit(certificate_fields(cert), args.json, print_certificate)
+    return 0 if cert.contracting else 1
 
 
 def _simulate(args) -> int:
     from .config import load_config
+    from .paths import config_file
     from .plots import run_figures
     from .simulation import simulate
-    cfg = load_config(args.config, args.node)
-    dt = args.dt or 1.0 / cfg['simulator.rate']
-    res = simulate(cfg.design, cfg.plant(), cfg.plant_initial_state(), cfg.plant_inputs(),
-                   cfg.profile('simulator.load'), args.duration, dt, cfg.sensors(), cfg.limits)
+    _positive('--duration', args.duration)
+    _positive('--dt', args.dt)
+    cfg = load_config(config_file(args.config), args.node)
+    dt = args.dt if args.dt is not None else 1.0 / cfg['simulator.rate']
+    res = simulate(cfg.design, cfg.scenario(), args.duration, dt, cfg.limits)
     os.makedirs(args.out, exist_ok=True)
     csv = os.path.join(args.out, 'simulation.csv')
     res.write_csv(csv)
@@ -146,6 +226,7 @@ def _simulate(args) -> int:
         'velocity_rmse': float(np.sqrt(np.mean(err ** 2))),
         'velocity_rmse_second_half': float(np.sqrt(np.mean(err[after] ** 2))),
         'velocity_max_abs_error_second_half': float(np.max(np.abs(err[after]))),
+        'predicted_velocity_noise_std': cfg.prediction.velocity_std,
         'max_error_norm_ratio': float(np.max(res.error_norm_ratio)),
         'final_error_norm_ratio': float(res.error_norm_ratio[-1]),
         'contracting': res.certificate.contracting, 'certified_rate': res.certificate.rate,
@@ -155,41 +236,51 @@ def _simulate(args) -> int:
         summary['figures'] = run_figures(args.out, table, list(cfg.design.system.state_names),
                                          list(cfg.design.system.state_units) or
                                          [''] * cfg.design.system.n, cfg.motor.kind)
-    if args.json:
-        json.dump(summary, sys.stdout, indent=2)
-        sys.stdout.write('\n')
-    else:
-        for k, v in summary.items():
-            print(f'{k:>34}: {_fmt(v) if not isinstance(v, list) else ", ".join(v)}')
+    _emit(summary, args.json, _print_summary)
     return 0
 
 
 def _replay(args) -> int:
-    from .replay import replay_main
-    return replay_main(args)
+    from .replay import replay
+    s = replay(args.bag, args.out, args.config, args.node, args.joint_topic,
+               plots=not args.no_plots, progress=not args.no_progress)
+    _emit(s, args.json, _print_summary)
+    return 0
 
 
 def _record(args) -> int:
-    from .replay import record_main
-    return record_main(args)
+    from .paths import config_file
+    from .record import record
+    _positive('--duration', args.duration)
+    _emit(record(config_file(args.config), args.duration, args.out, node=args.node),
+          False, _print_summary)
+    return 0
+
+
+def _identify(args) -> int:
+    from .identify_bag import identify_bag
+    s = identify_bag(args.bag, args.out, args.config, args.model, args.hold_out,
+                     args.joint_topic, args.node)
+    _emit(s, args.json, _print_summary)
+    return 0
 
 
 def parser() -> argparse.ArgumentParser:
     """Return the argument parser of every verb."""
     p = argparse.ArgumentParser(prog='python -m dcmotor_observer',
-                                description='Contraction-tuned DC motor velocity observers '
-                                            '(all values SI).')
+                                description='Contraction-certified DC motor velocity '
+                                            'observers (all values SI).')
     sub = p.add_subparsers(dest='verb', required=True)
-    t = sub.add_parser('tune', help='certificate of the configured observer')
-    t.add_argument('config', help='ROS 2 parameter file (config/*.yaml)')
+    t = sub.add_parser('tune', help='certificate, disturbance bound and noise prediction')
+    t.add_argument('config', help='ROS 2 parameter file (config/*.yaml, or a shipped name)')
     t.add_argument('--node', default='observer', help='node section to read besides /**')
     t.add_argument('--json', action='store_true')
     t.set_defaults(func=_tune)
     a = sub.add_parser('analyze', help='certificate of any square matrix')
     a.add_argument('--matrix', required=True, help="JSON, e.g. '[[-1, 20], [0, -2]]'")
-    a.add_argument('--norm', default='spectral', choices=('spectral', 'weighted', 'lyapunov'))
+    a.add_argument('--norm', default='spectral', choices=NORMS)
     a.add_argument('--weights', help='JSON list of positive weights (weighted norm)')
-    a.add_argument('--max-peak', type=float, default=10.0, help='lyapunov: peak bound')
+    a.add_argument('--max-peak', type=float, default=10.0, help='lyapunov: peak bound (>= 1)')
     a.add_argument('--dt', type=float, help='sample period [s] for the discrete check')
     a.add_argument('--json', action='store_true')
     a.set_defaults(func=_analyze)
@@ -205,7 +296,7 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser('replay', help='run the observer over a bag (folder or .mcap)')
     r.add_argument('bag')
     r.add_argument('--config', help='parameter file (default: the one stored in the bag, '
-                                    'else config/ctms_pm_motor.yaml)')
+                                    'else config/ctms_pm_motor.yaml, with a warning)')
     r.add_argument('--node', default='observer')
     r.add_argument('--out', required=True)
     r.add_argument('--no-plots', action='store_true')
@@ -219,6 +310,21 @@ def parser() -> argparse.ArgumentParser:
     c.add_argument('--duration', type=float, required=True)
     c.add_argument('--out', required=True, help='bag folder to create')
     c.set_defaults(func=_record)
+    i = sub.add_parser('identify', help='identify the motor and noise from a bag')
+    i.add_argument('bag')
+    i.add_argument('--config', help='seed parameter file: the motor kind, the joint and '
+                                    'topics, and what the data cannot tell (J without a '
+                                    'torque constant or voltage; R, L without a voltage)')
+    i.add_argument('--out', required=True, help='parameter file to write')
+    i.add_argument('--model', default='auto', choices=('auto', 'current_filtered', 'full'),
+                   help='observer model to fit the noise for (auto: full when the bag has '
+                        'the voltage, else current_filtered)')
+    i.add_argument('--hold-out', type=float, default=0.25,
+                   help='fraction of the data, at its end, kept out of the fit to judge it')
+    i.add_argument('--joint-topic', default='/joint_states')
+    i.add_argument('--node', default='observer')
+    i.add_argument('--json', action='store_true')
+    i.set_defaults(func=_identify)
     return p
 
 
@@ -227,11 +333,13 @@ def main(argv: Optional[List[str]] = None) -> int:
     args = parser().parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as e:
+    except (ValueError, FileNotFoundError) as e:
         sys.stderr.write(f'error: {e}\n')
         return 2
     except BrokenPipeError:
         return 0
+    except KeyboardInterrupt:
+        return 130
 
 
 def _verb(name: str):
@@ -244,8 +352,9 @@ def _verb(name: str):
 tune_main = _verb('tune')
 analyze_main = _verb('analyze')
 simulate_main = _verb('simulate')
-replay_cli_main = _verb('replay')
-record_cli_main = _verb('record')
+replay_main = _verb('replay')
+record_main = _verb('record')
+identify_main = _verb('identify')
 
 
 if __name__ == '__main__':

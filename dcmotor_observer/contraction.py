@@ -23,9 +23,11 @@ import warnings
 
 import numpy as np
 from scipy.linalg import expm, matrix_balance, solve_continuous_lyapunov
-from scipy.optimize import minimize_scalar
 
-NORMS = ('spectral', 'weighted', 'lyapunov')
+from .errors import FieldError
+from .schema import NORMS
+
+EPS = float(np.finfo(float).eps)
 
 
 def _square(M) -> np.ndarray:
@@ -88,43 +90,80 @@ def _norms(M, times) -> np.ndarray:
     return np.linalg.norm(E, ord=2, axis=(1, 2))
 
 
-def peak_factor(M) -> Tuple[float, float]:
-    """Return (sup_{t>=0} ||exp(M t)||_2, argmax t): the worst growth of any initial error.
+def _bounded_marginal(M: np.ndarray, tol: float) -> bool:
+    """Return whether exp(Mt) stays bounded with eigenvalues on the imaginary axis.
 
-    It is 1 (at t = 0) when mu2(M) <= 0, infinite when M has an eigenvalue with
-    positive real part. Otherwise the norm is sampled on a log-spaced grid out
-    to 40 / |spectral abscissa| and the largest sample is refined.
+    It does when every such eigenvalue is semisimple: its geometric multiplicity
+    (n - rank(M - lambda I)) equals its algebraic one.
+    """
+    eig = np.linalg.eigvals(M)
+    n = M.shape[0]
+    for lam in eig[np.abs(eig.real) <= tol]:
+        mult = int(np.sum(np.abs(eig - lam) <= 1e3 * tol))
+        rank = np.linalg.matrix_rank(M - lam * np.eye(n), tol=1e3 * tol * max(1.0, n))
+        if n - rank < mult:
+            return False
+    return True
+
+
+def peak_factor(M, rtol: float = 1e-4, max_evaluations: int = 20000) -> Tuple[float, float]:
+    """Return (sup_{t>=0} ||exp(M t)||_2, a time where it is reached): the worst growth.
+
+    It is 1 (at t = 0) when mu2(M) <= 0, and infinite when exp(Mt) is unbounded (an
+    eigenvalue with positive real part, or a Jordan block on the imaginary axis).
+    Otherwise the sup is found by branch and bound, to the relative tolerance rtol:
+    on [t_i, t_i+1] the norm is at most ||exp(M t_i)|| exp(mu2 (t - t_i)) (Definition
+    1), so every interval whose bound exceeds the best value found is halved until
+    none does. Past a horizon T with ||exp(MT)|| < 1 nothing larger can come:
+    ||exp(M (kT + s))|| <= ||exp(MT)||^k ||exp(Ms)||. With eigenvalues on the imaginary
+    axis (bounded, semisimple) the sup may only be approached: the horizon is then 40
+    time constants of the slowest decaying mode. ``max_evaluations`` caps the work (the
+    value is then a lower bound, within the last bound's margin).
     """
     M = _square(M)
-    if log_norm(M) <= 0:
+    mu = log_norm(M)
+    if mu <= 0:
         return 1.0, 0.0
-    alpha = spectral_abscissa(M)
-    if alpha >= 0:
-        return math.inf, math.inf
     # sup_t ||exp(M t)|| is invariant under time scaling: work with M / ||M||, so that
     # matrices of any magnitude take the same path, then scale the time back.
     scale = float(np.linalg.norm(M, 2))
     M1 = M / scale
-    horizon = 40.0 / -(alpha / scale)
-    times = np.concatenate([[0.0], np.geomspace(1e-4, max(horizon, 1e-3), 600)])
-    try:
-        with np.errstate(over='ignore', invalid='ignore'):
-            norms = _norms(M1, times)
-    except (np.linalg.LinAlgError, ValueError):
+    mu1 = mu / scale
+    tol = 1e-9
+    eig = np.linalg.eigvals(M1)
+    alpha = float(np.max(eig.real))
+    if alpha > tol:
         return math.inf, math.inf
-    if not np.all(np.isfinite(norms)):
-        return math.inf, float(times[np.argmin(np.isfinite(norms))]) / scale
-    k = int(np.argmax(norms))
-    lo, hi = times[max(k - 1, 0)], times[min(k + 1, len(times) - 1)]
-    try:
-        with np.errstate(over='ignore', invalid='ignore'):
-            res = minimize_scalar(lambda t: -_norms(M1, [t])[0], bounds=(lo, hi),
-                                  method='bounded', options={'xatol': 1e-10 * max(hi, 1e-12)})
-    except (np.linalg.LinAlgError, ValueError):
-        res = None
-    if res is not None and np.isfinite(res.fun) and -res.fun > norms[k]:
-        return float(-res.fun), float(res.x) / scale
-    return float(norms[k]), float(times[k]) / scale
+    with np.errstate(over='ignore', invalid='ignore'):
+        if alpha >= -tol:  # eigenvalues on the imaginary axis
+            if not _bounded_marginal(M1, tol):
+                return math.inf, math.inf
+            decaying = eig.real[eig.real < -tol]
+            horizon = 40.0 / -float(np.max(decaying)) if len(decaying) else 40.0
+        else:
+            horizon = 4.0 / -alpha
+            for _ in range(60):
+                if _norms(M1, [horizon])[0] < 1.0:
+                    break
+                horizon *= 2.0
+        t = np.unique(np.concatenate([[0.0], np.geomspace(1e-6 * horizon, horizon, 400),
+                                      np.linspace(0.0, horizon, 200)]))
+        n = _norms(M1, t)
+        if not np.all(np.isfinite(n)):
+            return math.inf, math.inf
+        while len(t) < max_evaluations:
+            best = float(np.max(n))
+            bound = n[:-1] * np.exp(mu1 * np.diff(t))
+            split = np.flatnonzero(bound > best * (1.0 + rtol))
+            if len(split) == 0:
+                break
+            mid = 0.5 * (t[split] + t[split + 1])
+            t = np.concatenate([t, mid])
+            n = np.concatenate([n, _norms(M1, mid)])
+            order = np.argsort(t)
+            t, n = t[order], n[order]
+    k = int(np.argmax(n))
+    return float(n[k]), float(t[k]) / scale
 
 
 def transformed(M, T) -> np.ndarray:
@@ -238,27 +277,29 @@ class Certificate:
 
 def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None,
             max_peak: float = 10.0, dt: Optional[float] = None,
-            transform: Optional[np.ndarray] = None, tol: float = 1e-12) -> Certificate:
+            transform: Optional[np.ndarray] = None, tol: float = 64 * EPS) -> Certificate:
     """Certify (or refuse) that exp(M t) contracts in the chosen norm.
 
     norm: 'spectral' (eq. (10)), 'weighted' (||diag(weights) e||) or 'lyapunov'
     (a P-norm found by :func:`lyapunov_metric`, peak bound <= max_peak).
     ``transform`` overrides the norm with ||transform e||. dt [s] adds the
     discrete map's ||exp(M dt)|| and its bound exp(mu dt) in the same norm.
-    Contracting means mu < -tol * max(1, ||M||).
+    Contracting means mu < -tol * n * ||T M T^-1||: negative beyond the rounding error of
+    the symmetric eigenvalue problem (about eps ||M||), so that a stiff matrix such as
+    diag(-1e13, -2) is certified at -2 1/s while a log norm of -1e-15 on a matrix of norm
+    1 is not.
     """
     M = _square(M)
     n = M.shape[0]
     if norm not in NORMS:
-        raise ValueError(f'observer.certificate_norm: {norm!r} is not one of {", ".join(NORMS)}')
+        raise FieldError('ObserverDesign.norm', norm, f'is not one of {", ".join(NORMS)}')
     if transform is not None:
         T = np.asarray(transform, dtype=float)
     elif norm == 'weighted':
         w = np.asarray(weights if weights is not None else np.ones(n), dtype=float)
         if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
-            raise ValueError(
-                f'observer.norm_weights: {np.asarray(weights).tolist()} must be {n} '
-                'finite numbers > 0')
+            raise FieldError('ObserverDesign.weights', np.asarray(weights).tolist(),
+                             f'must be {n} finite numbers > 0')
         T = np.diag(w)
     elif norm == 'lyapunov':
         T = lyapunov_metric(M, max_peak=max_peak, weights=weights)
@@ -281,7 +322,7 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
         condR = float(np.linalg.cond(T @ np.diag(1.0 / w)))
     else:
         condR = 1.0 if norm != 'lyapunov' else condT
-    threshold = tol * max(1.0, float(np.linalg.norm(M, 2)))
+    threshold = tol * n * float(np.linalg.norm(MT, 2))
     contracting = mu < -threshold
     where = {'spectral': 'the spectral norm', 'weighted': 'the weighted norm ||W e||',
              'lyapunov': 'the P-norm ||e||_P'}[norm if transform is None else 'lyapunov']
@@ -293,6 +334,10 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
                        'its initial value')
         if condT > 1 + 1e-9:
             reason += f'; in the plain norm never {condT:.4g} x'
+    elif mu < 0:
+        reason = (f'not certified in {where}: log norm {mu:.6g} 1/s is negative but within '
+                  f'the rounding error ({threshold:.3g} 1/s) of a matrix of norm '
+                  f'{np.linalg.norm(MT, 2):.3g}')
     elif abscissa >= 0:
         reason = (f'not contracting: an eigenvalue has real part {abscissa:.6g} >= 0, the '
                   'error does not decay')
@@ -314,3 +359,46 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
         peak_bound=condT if contracting else math.inf,
         peak_bound_weighted=condR if contracting else math.inf, contracting=bool(contracting),
         rate=-mu, reason=reason, dt=dt, discrete_norm=d_norm, discrete_bound=d_bound)
+
+
+@dataclass(frozen=True)
+class DisturbanceBound:
+    """What an unmodelled input d(t), entering the error as e' = M e + b d, does to c^T e.
+
+    steady: |c^T M^-1 b| per unit of a constant d (the exact steady error);
+    certified: ||c^T T^-1|| ||T b|| / rate per unit of any |d(t)| <= 1, from the
+    contraction ||T e(t)|| <= exp(-rate t) ||T e(0)||: the bound holds for every
+    disturbance of that size, however it varies;
+    step_peak: sup_t |c^T exp(Mt) b| per unit of an initial error b (a step in a state
+    that the observer estimates, e.g. the load: exact, sampled to 1e-4).
+    """
+
+    steady: float
+    certified: float
+    step_peak: float
+
+
+def disturbance_bound(M, T, b, c, rate: float) -> DisturbanceBound:
+    """Return the :class:`DisturbanceBound` of the error matrix M in the norm ||T e||."""
+    M = _square(M)
+    T = np.asarray(T, dtype=float)
+    b = np.asarray(b, dtype=float).reshape(-1)
+    c = np.asarray(c, dtype=float).reshape(-1)
+    try:
+        steady = float(abs(c @ np.linalg.solve(M, b)))
+    except np.linalg.LinAlgError:
+        steady = math.inf
+    if rate > 0:
+        certified = float(np.linalg.norm(c @ np.linalg.inv(T)) * np.linalg.norm(T @ b) / rate)
+    else:
+        certified = math.inf
+    alpha = spectral_abscissa(M)
+    if alpha < 0:
+        scale = float(np.linalg.norm(M, 2))
+        t = np.concatenate([[0.0], np.geomspace(1e-4, 40.0 * scale / -alpha, 2000)]) / scale
+        with np.errstate(all='ignore'):
+            E = expm(t[:, None, None] * M[None]) @ b
+        step_peak = float(np.max(np.abs(E @ c)))
+    else:
+        step_peak = math.inf
+    return DisturbanceBound(steady, certified, step_peak)

@@ -1,35 +1,40 @@
 """An observer design: a motor model, its gains, optional load state, and its certificate.
 
-:class:`ObserverDesign` is what a config file describes and what the nodes,
-the CLI and the replay tool all build: the output-injection system (with the
-load augmented when asked), the gain matrix G assembled from the paper's
-structure, the error matrix A - GC (eq. (3)) and its contraction certificate.
+:class:`ObserverDesign` is what a config file describes and what the nodes, the CLI and
+the replay tool all build: the output-injection system (with the load augmented when
+asked), the gain matrix G, the error matrix A - GC (eq. (3)) and its contraction
+certificate.
 
-Gain assembly: G = G_paper(free gains) (eq. (26) / (31) / (41)), plus
-``velocity_gain`` added to the velocity row on the first output (the paper's
-structure when 0), plus, with load estimation, a last row
-[load_gain, 0, ...] for the load state tau = M_Z / J. ``gain_matrix`` given
-explicitly replaces all of that.
+Gain assembly: G = G_structure(free gains) (eq. (26) / (31) / (41)), plus
+``velocity_gain`` added to the velocity row on the first output (the paper's structure
+when 0), plus, with load estimation, a last row [load_gain, 0, ...] for the load state
+tau = M_Z / J. ``gain_matrix`` given explicitly (manual tuning, or what ``auto``
+computes) replaces all of that. G is assembled, and its size checked, when the design
+is made: a design that exists is a valid one.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import List, Optional, Sequence
 
 import numpy as np
 
-from .contraction import Certificate, certify, log_norm, lyapunov_metric, transformed
+from .contraction import Certificate, certify, disturbance_bound, DisturbanceBound, \
+    log_norm, lyapunov_metric, transformed
+from .errors import FieldError
 from .motors import ObserverModel
 from .observer import Observer
 from .system import OutputInjectionSystem
+
+MAX_GAIN = 1e15  # [1/s^k]: no sampled observer needs more, and beyond it expm overflows
 
 
 @dataclass(frozen=True)
 class ObserverDesign:
     """A complete observer design; see the module docstring for how G is built.
 
-    norm, weights, max_peak: the norm of the certificate ('spectral',
-    'weighted' with weights, or 'lyapunov' with plain-norm peak bound
-    max_peak). dt [s]: the nominal sample period for the discrete check.
+    norm, weights, max_peak: the norm of the certificate ('spectral', 'weighted' with
+    weights, or 'lyapunov' with plain-norm peak bound max_peak). dt [s]: the nominal
+    sample period for the discrete check.
     """
 
     model: ObserverModel
@@ -43,6 +48,54 @@ class ObserverDesign:
     max_peak: float = 10.0
     dt: Optional[float] = None
     initial_velocity: float = 0.0
+    _G: np.ndarray = field(init=False, repr=False, compare=False)
+    _w: Optional[np.ndarray] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        """Assemble G and check the norm weights (a bad size raises, naming the parameter)."""
+        object.__setattr__(self, '_G', self._assemble())
+        object.__setattr__(self, '_w', self._checked_weights())
+
+    def _assemble(self) -> np.ndarray:
+        s = self.system
+        if self.has_gain_matrix:
+            G = np.asarray(self.gain_matrix, dtype=float)
+            if G.size != s.n * s.m:
+                raise FieldError('ObserverDesign.gain_matrix', np.ravel(G).tolist(),
+                                 f'has {G.size} values; {s.n} x {s.m} = {s.n * s.m} needed '
+                                 f'(row-major, states {", ".join(s.state_names)} by outputs '
+                                 f'{", ".join(s.output_names)})')
+            G = G.reshape(s.n, s.m).copy()
+        else:
+            G = self.model.gain_matrix(self.gains)
+            G[self.model.velocity_index, 0] += self.velocity_gain
+            if self.estimate_load:
+                row = np.zeros((1, s.m))
+                row[0, 0] = self.load_gain
+                G = np.vstack([G, row])
+        if not np.all(np.isfinite(G)) or np.max(np.abs(G), initial=0.0) > MAX_GAIN:
+            raise FieldError('ObserverDesign.gain_matrix', G.tolist(),
+                             f'must be finite and within +-{MAX_GAIN:g} (larger gains are '
+                             'time constants far below a picosecond)')
+        G.setflags(write=False)
+        return G
+
+    def _checked_weights(self) -> Optional[np.ndarray]:
+        if self.norm == 'spectral' or (self.norm == 'lyapunov' and not self.weights):
+            return None
+        n = self.system.n
+        w = np.asarray(self.weights if self.weights is not None and len(self.weights) else
+                       np.ones(n), dtype=float)
+        if w.shape != (n,) or np.any(~np.isfinite(w)) or np.any(w <= 0):
+            raise FieldError('ObserverDesign.weights', w.tolist(),
+                             f'must be {n} numbers > 0 (one per state: '
+                             f'{", ".join(self.system.state_names)})')
+        return w
+
+    @property
+    def has_gain_matrix(self) -> bool:
+        """Return whether an explicit G replaces the structure."""
+        return self.gain_matrix is not None and len(np.ravel(self.gain_matrix)) > 0
 
     @property
     def system(self) -> OutputInjectionSystem:
@@ -52,41 +105,17 @@ class ObserverDesign:
 
     @property
     def G(self) -> np.ndarray:
-        """Return the n x m gain matrix G."""
-        s = self.system
-        if self.gain_matrix is not None and len(np.ravel(self.gain_matrix)) > 0:
-            G = np.asarray(self.gain_matrix, dtype=float)
-            if G.size != s.n * s.m:
-                raise ValueError(
-                    f'observer.gain_matrix: {np.ravel(G).tolist()} has {G.size} values; '
-                    f'{s.n} x {s.m} = {s.n * s.m} needed (row-major, states '
-                    f'{", ".join(s.state_names)} by outputs {", ".join(s.output_names)})')
-            return G.reshape(s.n, s.m)
-        G = self.model.gain_matrix(self.gains)
-        G[self.model.velocity_index, 0] += self.velocity_gain
-        if self.estimate_load:
-            row = np.zeros((1, s.m))
-            row[0, 0] = self.load_gain
-            G = np.vstack([G, row])
-        return G
+        """Return the n x m gain matrix G (read-only)."""
+        return self._G
 
     @property
     def error_matrix(self) -> np.ndarray:
         """Return A - G C, eq. (3)."""
-        return self.system.error_matrix(self.G)
+        return self.system.error_matrix(self._G)
 
     def weights_for_system(self) -> Optional[np.ndarray]:
-        """Return the norm weights, checked against the number of states."""
-        if self.norm == 'spectral' or (self.norm == 'lyapunov' and not self.weights):
-            return None
-        n = self.system.n
-        w = np.asarray(self.weights if self.weights is not None and len(self.weights) else
-                       np.ones(n), dtype=float)
-        if w.shape != (n,) or np.any(~np.isfinite(w)) or np.any(w <= 0):
-            raise ValueError(
-                f'observer.norm_weights: {w.tolist()} must be {n} numbers > 0 '
-                f'(one per state: {", ".join(self.system.state_names)})')
-        return w
+        """Return the norm weights (None: spectral norm, or automatic balancing)."""
+        return self._w
 
     def rate(self, candidates: int = 16) -> float:
         """Return the certified rate -mu [1/s] in the design's norm (fast, for tuning)."""
@@ -94,15 +123,14 @@ class ObserverDesign:
         if self.norm == 'spectral':
             return -log_norm(M)
         if self.norm == 'weighted':
-            w = self.weights_for_system()
-            return -log_norm(transformed(M, np.diag(w)))
-        T = lyapunov_metric(M, max_peak=self.max_peak, weights=self.weights_for_system(),
+            return -log_norm(transformed(M, np.diag(self._w)))
+        T = lyapunov_metric(M, max_peak=self.max_peak, weights=self._w,
                             candidates=candidates)
         return -np.inf if T is None else -log_norm(transformed(M, T))
 
     def certificate(self) -> Certificate:
         """Return the contraction certificate of A - GC, with the structure's conditions."""
-        cert = certify(self.error_matrix, norm=self.norm, weights=self.weights_for_system(),
+        cert = certify(self.error_matrix, norm=self.norm, weights=self._w,
                        max_peak=self.max_peak, dt=self.dt)
         conds = self.conditions()
         failed = [c for c in conds if not c.holds]
@@ -118,14 +146,36 @@ class ObserverDesign:
                               'conditions': [f'{c.text}: {"holds" if c.holds else "fails"}'
                                              f' (margin {c.margin:.6g})' for c in conds]})
 
+    def disturbance(self, cert: Certificate) -> DisturbanceBound:
+        """Return the velocity error per N*m of unmodelled torque (see DisturbanceBound).
+
+        The torque enters the plant as the load does: -d/J in the velocity equation, the
+        direction Z / J of the observer coordinates. With a load state a constant torque
+        is estimated, so ``steady`` is 0; ``step_peak`` is then the peak after a step of
+        1 N*m in the load (the load state starts 1/J off).
+        """
+        s = self.system
+        J = self.model.params.J
+        c = np.zeros(s.n)
+        c[self.model.velocity_index] = 1.0
+        b = s.Z[:, 0] / J
+        bound = disturbance_bound(self.error_matrix, cert.transform, b, c, cert.rate)
+        if self.estimate_load:
+            step = np.zeros(s.n)
+            step[-1] = 1.0 / J
+            peak = disturbance_bound(self.error_matrix, cert.transform, step, c, cert.rate)
+            return DisturbanceBound(0.0, bound.certified, peak.step_peak)
+        return bound
+
     @property
     def is_paper_structure(self) -> bool:
         """Return whether G is exactly the paper's structure (no extra gains)."""
-        return (self.gain_matrix is None or len(np.ravel(self.gain_matrix)) == 0) and \
-            self.velocity_gain == 0 and not self.estimate_load
+        return not self.has_gain_matrix and self.velocity_gain == 0 and not self.estimate_load
 
     def conditions(self) -> List:
         """Return the paper structure's tuning conditions at the free gains."""
+        if self.has_gain_matrix:
+            return []
         return self.model.conditions(self.gains)
 
     def x0_default(self) -> np.ndarray:
@@ -136,7 +186,8 @@ class ObserverDesign:
 
     def make_observer(self) -> Observer:
         """Return an :class:`Observer` for this design."""
-        return Observer(self.system, self.G, x0_default=self.x0_default())
+        return Observer(self.system, self._G, x0_default=self.x0_default(),
+                        input_hold=self.model.input_hold)
 
     def physical(self, S: np.ndarray, sig) -> dict:
         """Map estimates to physical signals; adds ``load_torque`` [N*m] = J tau_hat."""

@@ -1,43 +1,59 @@
-"""From measured samples to estimates: validation, time policies and the observer.
+"""From samples to estimates: the one definition of what happens to a sample.
 
-This is the one code path that both the live node and offline replay use:
+:meth:`Estimator.process_one` is the definition, one sample of plain floats at a time
+(the live node runs it per message). In order:
 
-* :class:`SampleAssembler` joins signals that arrive on separate topics: a
-  *trigger* signal (the joint position, or the armature current for the
-  sensorless motor) makes a sample from the latest value of every other
-  signal (zero-order hold), in arrival order.
-* :class:`Estimator` checks each sample (finite, within limits, away from
-  the singular points of the coordinate change), applies the time policy
-  (duplicate or backwards stamps skipped, a long backwards jump resets, a gap
-  longer than ``max_gap`` re-initialises rather than extrapolates) and runs
-  the observer over each contiguous run of good samples at once.
+1. **checks** (:class:`Rules`): the first failed rule is the skip reason:
+   ``missing:<signal>``, ``nonfinite:<signal>``, ``out_of_range:<signal>`` (beyond
+   ``limits.max_abs_*``), ``near_zero:<signal>`` (series ln|i|, field division by iw);
+2. **time policy** (:func:`policy`): ``duplicate_stamp`` and ``backwards_stamp`` are
+   skipped; a step back longer than ``limits.backward_reset`` (a bag that loops) or a
+   gap longer than ``limits.max_gap`` starts a new estimate (events ``time_jump_reset``,
+   ``gap_reinit``; the first sample: ``init``);
+3. **current outliers** (:class:`OutlierGate`): a current further than
+   ``limits.current_outlier_threshold`` noise stds from the median of its last 7 used
+   values is replaced by that median (event ``current_outlier``; the sample is used);
+4. **the observer step** (:meth:`Observer.step_one`), and the physical estimate; a
+   non-finite state or estimate (an overflowing exp, say) is skipped as
+   ``nonfinite_estimate`` and the estimate restarts at the next sample;
+5. **the residual monitor** (:class:`ResidualMonitor`): the output residuals y - C x_hat
+   against their noise-predicted size; a sustained excess is an inconsistency (a wrong
+   model, an unmodelled torque), reported, never hidden.
 
-Every sample is either used (a step or a re-initialisation) or skipped with
-a counted reason; nothing is dropped silently, nothing non-finite comes out.
+:meth:`Estimator.process` is its vectorisation over arrays (the replay, the
+simulation): the same rule list, the same policy function (vectorised while stamps
+increase, the same scalar function otherwise), the same gate (the median of the same
+values), the same observer recursion, and the restart after a non-finite estimate
+re-plans the rest exactly as the live path would. A property test holds the two equal
+on fuzzed samples (test_estimator).
 """
 
-from collections import Counter
-from dataclasses import dataclass
+from collections import Counter, deque
+from dataclasses import dataclass, field
 import math
-from typing import Dict, List, Optional, Tuple
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+from scipy.signal import lfilter
 
 from .design import ObserverDesign
+from .errors import FieldError
+
+GATE_WINDOW = 7  # values in the outlier gate's median
+GATE_MIN = 3  # the gate needs at least this many
 
 
 @dataclass(frozen=True)
 class Limits:
     """Sample acceptance limits (SI units).
 
-    max_abs_position [rad], max_abs_current [A], max_abs_voltage [V],
-    max_abs_load_torque [N*m]: larger magnitudes are skipped as absurd.
-    min_abs_current [A]: the series motor takes ln|i| and the field
-    controlled motor divides by iw; samples closer to 0 are skipped.
-    max_gap [s]: after a longer silence the estimate is re-initialised.
-    backward_reset [s]: a stamp this far behind the last one (a bag that
-    loops) resets the estimate; a smaller step back is skipped.
-    stale_timeout [s]: a held signal older than this is not used.
+    max_abs_position [rad], max_abs_current [A], max_abs_voltage [V], max_abs_load_torque
+    [N*m]: larger magnitudes are skipped as absurd. min_abs_current [A]: the series motor
+    takes ln|i| and the field-controlled motor divides by iw; samples closer to 0 are
+    skipped. max_gap [s]: after a longer silence the estimate is re-initialised.
+    backward_reset [s]: a stamp this far behind the last one (a bag that loops) resets the
+    estimate; a smaller step back is skipped. stale_timeout [s]: a held signal older than
+    this is not used. current_outlier_threshold: in current noise stds (0: no gate).
     """
 
     max_abs_position: float = 1.0e6
@@ -48,12 +64,16 @@ class Limits:
     max_gap: float = 0.5
     backward_reset: float = 1.0
     stale_timeout: float = 0.5
+    current_outlier_threshold: float = 0.0
 
     def __post_init__(self):
-        """Check that every limit is a positive finite number."""
+        """Check that every limit is a positive finite number (the threshold may be 0)."""
         for name, value in self.__dict__.items():
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-                raise ValueError(f'limits.{name}: {value!r} must be a finite number > 0')
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool) and \
+                math.isfinite(value) and (value > 0 or (name == 'current_outlier_threshold'
+                                                        and value == 0))
+            if not ok:
+                raise FieldError(f'Limits.{name}', value, 'must be a finite number > 0')
 
     def magnitude_limit(self, signal: str) -> float:
         """Return the largest magnitude accepted for a named signal."""
@@ -66,56 +86,408 @@ class Limits:
         return self.max_abs_load_torque
 
 
-class SampleAssembler:
-    """Join a trigger signal with the latest values of the held signals.
+# --------------------------------------------------------------------------- 1. checks
 
-    ``hold(name, value, t_rx)`` stores a held signal received at t_rx [s];
-    ``trigger(t, values, t_rx)`` returns ``(sample, None)`` with every signal,
-    or ``(None, reason)`` when a needed held signal has not arrived or is
-    stale. Optional signals (the known load torque) default to 0.
+
+@dataclass(frozen=True)
+class Rule:
+    """One check: ``kind`` of ``signal`` against ``bound`` (see :class:`Rules`)."""
+
+    signal: str
+    kind: str
+    bound: float = 0.0
+
+    @property
+    def reason(self) -> str:
+        """Return the skip reason this rule gives."""
+        return f'{self.kind}:{self.signal}'
+
+    def fails(self, v, xp):
+        """Return whether value(s) v fail the rule (xp: math for a float, numpy for arrays)."""
+        if self.kind == 'nonfinite':
+            return ~np.isfinite(v) if xp is np else not math.isfinite(v)
+        if self.kind == 'out_of_range':
+            return abs(v) > self.bound
+        return abs(v) < self.bound  # near_zero
+
+
+class Rules:
+    """The checks of a sample, in order; the first failed one is the skip reason.
+
+    For each needed signal: missing, nonfinite, out_of_range; then the optional known
+    load (nonfinite, out_of_range); then near_zero where the coordinates need it.
     """
 
-    def __init__(self, required: Tuple[str, ...], trigger_signals: Tuple[str, ...],
-                 stale_timeout: float, optional: Tuple[str, ...] = ('load_torque',)):
-        """Set which signals the trigger carries and which are held."""
-        self.trigger_signals = tuple(trigger_signals)
-        self.held = tuple(s for s in required if s not in self.trigger_signals)
-        self.optional = tuple(optional)
-        self.stale_timeout = stale_timeout
-        self._latest: Dict[str, Tuple[float, float]] = {}
+    def __init__(self, required: Sequence[str], needs_nonzero: Sequence[str], limits: Limits):
+        """Build the rule list of a design's signals under these limits."""
+        self.required = tuple(required)
+        rules = [Rule('t', 'nonfinite')]
+        for name in self.required + ('load_torque',):
+            if name != 'load_torque':
+                rules.append(Rule(name, 'missing'))
+            rules.append(Rule(name, 'nonfinite'))
+            rules.append(Rule(name, 'out_of_range', limits.magnitude_limit(name)))
+        rules += [Rule(name, 'near_zero', limits.min_abs_current) for name in needs_nonzero]
+        self.rules: Tuple[Rule, ...] = tuple(rules)
 
-    def hold(self, name: str, value: float, t_rx: float) -> None:
-        """Store the latest value of a held signal."""
-        self._latest[name] = (float(value), float(t_rx))
+    def first_failure(self, sample: Dict[str, float]) -> Optional[str]:
+        """Return the reason one sample (plain floats) is skipped, or None."""
+        for rule in self.rules:
+            if rule.signal not in sample:
+                if rule.kind == 'missing':
+                    return rule.reason
+                continue  # the optional load torque
+            if rule.kind != 'missing' and rule.fails(sample[rule.signal], math):
+                return rule.reason
+        return None
 
-    def age(self, name: str, now: float) -> Optional[float]:
-        """Return how old [s] the latest value of a held signal is (None: never)."""
-        if name not in self._latest:
-            return None
-        return now - self._latest[name][1]
+    def failures(self, sig: Dict[str, np.ndarray], N: int) -> List[Optional[str]]:
+        """Return, per sample, :meth:`first_failure` of the arrays (vectorised)."""
+        reasons: List[Optional[str]] = [None] * N
+        bad = np.zeros(N, dtype=bool)
+        for rule in self.rules:
+            if rule.signal not in sig:
+                if rule.kind != 'missing':
+                    continue
+                mask = np.ones(N, dtype=bool)
+            elif rule.kind == 'missing':
+                continue
+            else:
+                with np.errstate(invalid='ignore'):
+                    mask = rule.fails(sig[rule.signal], np)
+            new = mask & ~bad
+            if new.any():  # the usual case: nothing to mark
+                for k in np.flatnonzero(new):
+                    reasons[k] = rule.reason
+                bad |= mask
+        return reasons
+
+
+# --------------------------------------------------------------------------- 2. time
+
+
+def policy(t: float, t_last: Optional[float], limits: Limits) -> Tuple[str, Optional[str]]:
+    """Return what the time policy does with a valid sample at t [s] after t_last.
+
+    ('skip', reason): 'duplicate_stamp' or 'backwards_stamp' (a step back shorter than
+    backward_reset); ('new', event): start a new estimate, event 'init', 'time_jump_reset'
+    (a longer step back) or 'gap_reinit' (a gap over max_gap); ('step', None): continue.
+    """
+    if t_last is None:
+        return 'new', 'init'
+    dt = t - t_last
+    if dt == 0:
+        return 'skip', 'duplicate_stamp'
+    if dt < 0:
+        if -dt < limits.backward_reset:
+            return 'skip', 'backwards_stamp'
+        return 'new', 'time_jump_reset'
+    if dt > limits.max_gap:
+        return 'new', 'gap_reinit'
+    return 'step', None
+
+
+def plan(t: np.ndarray, valid: np.ndarray, t_last: Optional[float], limits: Limits
+         ) -> Tuple[List[Tuple[str, Optional[str]]], Optional[float]]:
+    """Return :func:`policy` for every sample of an array (invalid ones: None) and t_last.
+
+    Vectorised when the valid stamps increase (then every step is 'step' or a gap); the
+    scalar policy, sample by sample, otherwise.
+    """
+    idx = np.flatnonzero(valid)
+    out: List = [None] * len(t)
+    if len(idx) == 0:
+        return out, t_last
+    tv = t[idx]
+    prev = np.concatenate([[t_last if t_last is not None else -math.inf], tv[:-1]])
+    d = tv - prev
+    if np.all(d > 0):
+        gaps = d > limits.max_gap
+        for j, k in enumerate(idx.tolist()):
+            out[k] = ('new', 'gap_reinit') if gaps[j] else ('step', None)
+        if t_last is None:
+            out[idx[0]] = ('new', 'init')
+        return out, float(tv[-1])
+    for k in idx.tolist():
+        tk = float(t[k])
+        out[k] = policy(tk, t_last, limits)
+        if out[k][0] != 'skip':
+            t_last = tk
+    return out, t_last
+
+
+# --------------------------------------------------------------------------- 3. outliers
+
+
+class OutlierGate:
+    """Replace a current far from the median of its last used values (a Hampel filter).
+
+    threshold x sigma [A]: the allowed distance; the history holds the original values
+    of the last :data:`GATE_WINDOW` used samples (so a real step passes once the window
+    has seen it) and is cleared when a new estimate starts. State-free of the model: a
+    wrong model cannot make good currents look like outliers.
+    """
+
+    def __init__(self, signals: Sequence[str], threshold: float, sigma: float):
+        """Gate ``signals`` (the design's currents); threshold 0 or sigma 0: off."""
+        self.signals = tuple(signals) if threshold > 0 and sigma > 0 else ()
+        self.limit = threshold * sigma
+        self.history: Dict[str, deque] = {s: deque(maxlen=GATE_WINDOW) for s in self.signals}
 
     def clear(self) -> None:
-        """Forget every held value."""
-        self._latest.clear()
+        """Forget the history (a new estimate starts)."""
+        for h in self.history.values():
+            h.clear()
 
-    def trigger(self, t: float, values: Dict[str, float], t_rx: float
-                ) -> Tuple[Optional[Dict[str, float]], Optional[str]]:
-        """Return the assembled sample at time t, or None and the reason it cannot be made."""
-        sample = dict(values)
-        sample['t'] = t
-        for name in self.held:
-            if name not in self._latest:
-                return None, f'waiting_for:{name}'
-            value, rx = self._latest[name]
-            if t_rx - rx > self.stale_timeout:
-                return None, f'stale:{name}'
-            sample[name] = value
-        for name in self.optional:
-            if name in self._latest and t_rx - self._latest[name][1] <= self.stale_timeout:
-                sample[name] = self._latest[name][0]
-            else:
-                sample.setdefault(name, 0.0)
-        return sample, None
+    @staticmethod
+    def _median(values: Sequence[float]) -> float:
+        v = sorted(values)
+        n = len(v)
+        return v[n // 2] if n % 2 else (v[n // 2 - 1] + v[n // 2]) / 2
+
+    def gate_one(self, sample: Dict[str, float]) -> int:
+        """Replace outliers in one sample (in place); return how many were replaced."""
+        hits = 0
+        for name in self.signals:
+            h = self.history[name]
+            v = sample[name]
+            if len(h) >= GATE_MIN:
+                med = self._median(h)
+                if abs(v - med) > self.limit:
+                    sample[name] = med
+                    hits += 1
+            h.append(v)
+        return hits
+
+    def gate_block(self, sig: Dict[str, np.ndarray], rows: np.ndarray,
+                   fresh: bool) -> np.ndarray:
+        """Replace outliers in the rows of a block (one run of used samples), as gate_one.
+
+        ``fresh``: the run starts a new estimate (empty history). Returns the number of
+        replacements per row.
+        """
+        hits = np.zeros(len(rows), dtype=int)
+        if fresh:
+            self.clear()
+        for name in self.signals:
+            h = self.history[name]
+            v = np.asarray(sig[name], dtype=float)[rows]
+            past = np.array(list(h), dtype=float)
+            full = np.concatenate([np.full(GATE_WINDOW - len(past), np.nan), past, v])
+            windows = np.lib.stride_tricks.sliding_window_view(full[:-1], GATE_WINDOW)
+            count = np.sum(np.isfinite(windows), axis=1)
+            with np.errstate(all='ignore'), _quiet():
+                med = np.nanmedian(windows, axis=1) if len(windows) else np.empty(0)
+            out = (count >= GATE_MIN) & (np.abs(v - med) > self.limit)
+            if out.any():
+                col = np.array(sig[name], dtype=float)
+                col[rows[out]] = med[out]
+                sig[name] = col
+                hits += out
+            h.extend(v[-GATE_WINDOW:].tolist())
+        return hits
+
+
+class _quiet:
+    """Silence numpy's 'All-NaN slice' RuntimeWarning (the gate counts instead)."""
+
+    def __enter__(self):
+        import warnings
+        self._w = warnings.catch_warnings()
+        self._w.__enter__()
+        warnings.simplefilter('ignore', RuntimeWarning)
+
+    def __exit__(self, *exc):
+        self._w.__exit__(*exc)
+
+
+# --------------------------------------------------------------------------- 5. monitor
+
+
+@dataclass(frozen=True)
+class MonitorSettings:
+    """The residual monitor's reference and thresholds.
+
+    residual_std: the noise-predicted std of each output residual (observer coordinates);
+    window [s]: time constant of the averages (counted in nominal sample periods);
+    ratio: the rms residual / predicted above which a sample is inconsistent;
+    min_duration [s]: how long it must last to count; settle [s]: residuals are not
+    judged this long after a new estimate starts (the initial error decays first);
+    torque_per_residual [N*m/rad]: the constant unmodelled torque that leaves a mean
+    position residual of 1 rad (0: unknown, e.g. with a load state).
+    """
+
+    residual_std: Tuple[float, ...]
+    output_names: Tuple[str, ...]
+    window: float = 0.5
+    ratio: float = 5.0
+    min_duration: float = 0.2
+    sample_period: float = 1e-3
+    settle: float = 0.5
+    torque_per_residual: float = 0.0
+
+
+@dataclass
+class MonitorState:
+    """What the monitor has seen: episodes, time inconsistent, the worst ratio, per output."""
+
+    episodes: int = 0
+    inconsistent_time: float = 0.0
+    first_time: Optional[float] = None
+    max_ratio: float = 0.0
+    max_output: str = ''
+    implied_torque: float = 0.0
+    last_ratio: Tuple[float, ...] = ()
+
+
+class ResidualMonitor:
+    """Averages of the squared normalised residuals, and the inconsistency episodes.
+
+    Per output j, with q = (r_j / residual_std_j)^2: ema <- ema + a (q - ema), a = 1 -
+    exp(-sample_period / window), started when the settle time after a new estimate is
+    over, bias-corrected (ema / (1 - (1 - a)^count)); the ratio is sqrt of that. A sample
+    is above when the largest ratio exceeds ``ratio``; a run of samples above that lasts
+    ``min_duration`` is an episode, and its time from then on counts as inconsistent.
+    The mean position residual also gives the implied unmodelled torque.
+    """
+
+    def __init__(self, settings: MonitorSettings):
+        """Start with no history."""
+        self.s = settings
+        m = len(settings.residual_std)
+        self.sigma = np.maximum(np.asarray(settings.residual_std, dtype=float), 1e-300)
+        self.alpha = -math.expm1(-settings.sample_period / settings.window)
+        self.state = MonitorState(last_ratio=(0.0,) * m)
+        self.period = MonitorState(last_ratio=(0.0,) * m)  # since the last diagnostics
+        self._restart(None)
+        self._t_prev: Optional[float] = None
+        self._above_since: Optional[float] = None
+        self._flagged = False
+
+    def _restart(self, t0: Optional[float]) -> None:
+        m = len(self.sigma)
+        self._ema = np.zeros(m)
+        self._mean = 0.0  # ema of the signed position residual
+        self._count = 0
+        self._start = t0
+
+    def new_estimate(self, t0: float) -> None:
+        """A new estimate starts at t0: averages restart after the settle time."""
+        self._restart(t0)
+        self._above_since = None
+        self._flagged = False
+
+    def reset_period(self) -> None:
+        """Start a new diagnostics period."""
+        self.period = MonitorState(last_ratio=self.state.last_ratio)
+
+    def _record(self, last_ratio: np.ndarray, max_ratio: float, max_output: int,
+                newly: int, first_time: Optional[float], time_added: float,
+                implied: Optional[float]) -> None:
+        for st in (self.state, self.period):
+            st.last_ratio = tuple(float(x) for x in last_ratio)
+            if max_ratio > st.max_ratio:
+                st.max_ratio = float(max_ratio)
+                st.max_output = self.s.output_names[max_output]
+            if newly:
+                st.episodes += newly
+                if st.first_time is None:
+                    st.first_time = first_time
+            st.inconsistent_time += time_added
+            if implied is not None:
+                st.implied_torque = implied
+
+    def update_one(self, t: float, residual: Sequence[float]) -> None:
+        """Take one accepted sample's residuals (observer coordinates)."""
+        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        self._t_prev = t
+        if self._start is not None and t - self._start < self.s.settle:
+            self._above_since, self._flagged = None, False
+            return
+        a = self.alpha
+        r = np.asarray(residual, dtype=float)
+        q = (r / self.sigma) ** 2
+        self._ema = self._ema + a * (q - self._ema)
+        self._mean = self._mean + a * (r[0] - self._mean)
+        self._count += 1
+        ratio = np.sqrt(self._ema / -math.expm1(self._count * math.log1p(-a)))
+        above = bool(np.max(ratio) > self.s.ratio)
+        newly = qualifies = False
+        if above:
+            if self._above_since is None:
+                self._above_since = t
+            if t - self._above_since >= self.s.min_duration:
+                qualifies = True
+                if not self._flagged:
+                    self._flagged = newly = True
+        else:
+            self._above_since, self._flagged = None, False
+        j = int(np.argmax(ratio))
+        self._record(ratio, float(ratio[j]), j, int(newly), t if newly else None,
+                     dt if qualifies else 0.0,
+                     self.s.torque_per_residual * self._mean if qualifies else None)
+
+    def update_block(self, t: np.ndarray, R: np.ndarray) -> None:
+        """Take the residuals of a run of accepted samples of one estimate (N x m).
+
+        The same recursion as :meth:`update_one`, vectorised: the averages by lfilter,
+        the episodes by run lengths.
+        """
+        N = len(t)
+        if N == 0:
+            return
+        prev = np.concatenate([[self._t_prev if self._t_prev is not None else t[0]], t[:-1]])
+        dt = t - prev
+        self._t_prev = float(t[-1])
+        judged = np.ones(N, dtype=bool) if self._start is None else \
+            (t - self._start >= self.s.settle)
+        if not judged.any():
+            self._above_since, self._flagged = None, False
+            return
+        first = int(np.argmax(judged))  # settle ends within or before the block
+        tj, Rj, dtj = t[first:], R[first:], dt[first:]
+        a = self.alpha
+        Q = (Rj / self.sigma) ** 2
+        ema = np.empty_like(Q)
+        for j in range(Q.shape[1]):
+            ema[:, j], _ = lfilter([a], [1.0, a - 1.0], Q[:, j],
+                                   zi=[(1.0 - a) * self._ema[j]])
+        mean, _ = lfilter([a], [1.0, a - 1.0], Rj[:, 0], zi=[(1.0 - a) * self._mean])
+        count = self._count + np.arange(1, len(tj) + 1)
+        ratio = np.sqrt(ema / -np.expm1(count * math.log1p(-a))[:, None])
+        self._ema, self._mean, self._count = ema[-1].copy(), float(mean[-1]), int(count[-1])
+        above = np.max(ratio, axis=1) > self.s.ratio
+        # run starts: a carried run continues at the block start
+        run_start = self._above_since
+        if first > 0:
+            run_start = None
+        starts = above & ~np.concatenate([[run_start is not None], above[:-1]])
+        run_id = np.cumsum(starts)
+        anchor = np.concatenate([[run_start if run_start is not None else np.nan],
+                                 tj[starts]])
+        start_t = anchor[run_id]
+        qualifies = above & (tj - start_t >= self.s.min_duration)
+        carried_flag = self._flagged and first == 0 and run_start is not None
+        first_q = qualifies & ~np.concatenate([[False], qualifies[:-1]])
+        newly = first_q.copy()
+        if carried_flag and len(newly) and above[0]:
+            newly[0] = False  # that run was counted already
+        peak = np.max(ratio, axis=1)
+        k = int(np.argmax(peak))
+        q_idx = np.flatnonzero(qualifies)
+        self._record(ratio[-1], float(peak[k]), int(np.argmax(ratio[k])), int(newly.sum()),
+                     float(tj[np.argmax(newly)]) if newly.any() else None,
+                     float(np.sum(dtj[qualifies])),
+                     self.s.torque_per_residual * float(mean[q_idx[-1]]) if len(q_idx)
+                     else None)
+        if above[-1]:
+            self._above_since = float(start_t[-1])
+            self._flagged = bool(qualifies[-1]) or carried_flag
+        else:
+            self._above_since, self._flagged = None, False
+
+
+# --------------------------------------------------------------------------- estimator
 
 
 @dataclass
@@ -123,9 +495,9 @@ class EstimateBatch:
     """Estimates of the accepted samples of one ``Estimator.process`` call.
 
     t [s], states (observer coordinates, N x n), physical (named arrays: velocity
-    [rad/s], position [rad], currents [A], load_torque [N*m]), index (which input
-    sample each row came from), skipped (input index, reason) pairs, events
-    (input index, 'gap_reinit' | 'time_jump_reset' | 'init').
+    [rad/s], position [rad], currents [A], load_torque [N*m]), index (which input sample
+    each row came from), skipped (input index, reason) pairs, events (input index,
+    'gap_reinit' | 'time_jump_reset' | 'init' | 'current_outlier').
     """
 
     t: np.ndarray
@@ -136,243 +508,231 @@ class EstimateBatch:
     events: List[Tuple[int, str]]
 
 
+@dataclass
+class Counts:
+    """What an estimator did: accepted samples, skip reasons, events (all cumulative)."""
+
+    accepted: int = 0
+    skipped: Counter = field(default_factory=Counter)
+    events: Counter = field(default_factory=Counter)
+
+
 class Estimator:
     """Validated, policy-driven observer over samples (see the module docstring)."""
 
-    def __init__(self, design: ObserverDesign, limits: Limits = Limits()):
-        """Build the observer of ``design`` with the acceptance ``limits``."""
-        self._limits = limits
-        self.counts: Counter = Counter()
-        self.events: Counter = Counter()
-        self.accepted = 0
-        self.last_skip: Optional[str] = None
-        self._set(design)
+    def __init__(self, design: ObserverDesign, limits: Limits = Limits(),
+                 monitor: Optional[MonitorSettings] = None, current_noise_std: float = 0.0):
+        """Build the observer of ``design`` with the acceptance ``limits``.
 
-    @property
-    def limits(self) -> Limits:
-        """Return the acceptance limits."""
-        return self._limits
-
-    @limits.setter
-    def limits(self, limits: Limits) -> None:
-        self._limits = limits
-        self._rules_cache = self.rules()
-
-    def _set(self, design: ObserverDesign) -> None:
-        self.design = design
-        self._set_guards(design)
-        self.observer = design.make_observer()
-
-    def set_design(self, design: ObserverDesign) -> None:
-        """Apply a new design from the next sample on, keeping the estimate where possible.
-
-        The estimate is kept when the state dimension stays (a gain or motor
-        parameter change): no jump. Adding or removing the load state
-        re-initialises at the next sample.
+        ``monitor``: the residual monitor's settings (None: no monitor);
+        current_noise_std [A]: the sigma of the outlier gate.
         """
-        same_size = (design.model.name == self.design.model.name and
-                     design.system.n == self.design.system.n)
-        if same_size:
+        self.counts = Counts()
+        self.last_skip: Optional[str] = None
+        self._noise = current_noise_std
+        self.design = design
+        self.observer = design.make_observer()
+        self._monitor_settings = monitor
+        self.monitor = ResidualMonitor(monitor) if monitor is not None else None
+        self.configure(design, limits, monitor, current_noise_std)
+
+    # ------------------------------------------------------------ configuration
+    def configure(self, design: ObserverDesign, limits: Limits,
+                  monitor: Optional[MonitorSettings] = None,
+                  current_noise_std: Optional[float] = None) -> None:
+        """Apply a new design, limits and monitor from the next sample on.
+
+        The estimate is kept when the state dimension stays (a gain or motor parameter
+        change): no jump. Adding or removing the load state re-initialises at the next
+        sample.
+        """
+        same = (design.model.name == self.design.model.name and
+                design.system.n == self.design.system.n)
+        if same:
             self.observer.set_gain(design.G, design.system, design.x0_default())
-            self.design = design
-            self._set_guards(design)
         else:
-            self._set(design)
-
-    def _set_guards(self, design: ObserverDesign) -> None:
-        # the coordinate changes take ln|i| (series) or divide by iw (field)
-        self._needs_nonzero = {'series': ['armature_current'],
-                               'field': ['field_current']}.get(design.model.name, [])
-        self._rules_cache = self.rules()
-
-    def reset(self) -> None:
-        """Forget the estimate; the next good sample initialises it."""
-        self.observer.reset()
-        self.events['reset'] += 1
+            self.observer = design.make_observer()
+        self.design = design
+        self.limits = limits
+        if current_noise_std is not None:
+            self._noise = current_noise_std
+        needs_nonzero = {'series': ['armature_current'],
+                         'field': ['field_current']}.get(design.model.name, [])
+        if design.model.name in ('current_fed', 'current_filtered') and \
+                design.model.params.kind == 'field':
+            needs_nonzero = []
+        self.rules = Rules(design.model.signals, needs_nonzero, limits)
+        currents = [s for s in design.model.signals if s.endswith('current')]
+        old = getattr(self, 'gate', None)
+        self.gate = OutlierGate(currents, limits.current_outlier_threshold, self._noise)
+        if old is not None and old.signals == self.gate.signals:
+            self.gate.history = old.history
+        if monitor is not None and monitor != self._monitor_settings:
+            self._monitor_settings = monitor
+            self.monitor = ResidualMonitor(monitor)
 
     @property
     def required(self) -> Tuple[str, ...]:
         """Return the measured signals the design needs."""
         return self.design.model.signals
 
-    def rules(self) -> List[Tuple[str, str, float]]:
-        """Return the sample checks in order: (signal, kind, bound).
+    @property
+    def accepted(self) -> int:
+        """Return how many samples were used."""
+        return self.counts.accepted
 
-        The first check a sample fails is its reason. kind: 'missing',
-        'nonfinite', 'out_of_range' (|v| > bound) or 'near_zero' (|v| < bound).
-        One list serves the batch and the single-sample check.
-        """
-        out = [('t', 'nonfinite', 0.0)]
-        for name in self.required + ('load_torque',):
-            if name != 'load_torque':
-                out.append((name, 'missing', 0.0))
-            out.append((name, 'nonfinite', 0.0))
-            out.append((name, 'out_of_range', self.limits.magnitude_limit(name)))
-        for name in self._needs_nonzero:
-            out.append((name, 'near_zero', self.limits.min_abs_current))
-        return out
+    @property
+    def events(self) -> Counter:
+        """Return the event counts."""
+        return self.counts.events
 
-    def check(self, sig: Dict[str, np.ndarray]) -> List[Optional[str]]:
-        """Return, per sample, None if valid or the reason it is skipped."""
-        N = len(np.atleast_1d(sig['t']))
-        reasons: List[Optional[str]] = [None] * N
-        bad = np.zeros(N, dtype=bool)
-        for name, kind, bound in self._rules_cache:
-            if kind == 'missing':
-                mask = np.full(N, name not in sig)
-            elif name not in sig:
-                continue  # the optional load torque
-            else:
-                v = np.asarray(sig[name], dtype=float)
-                with np.errstate(invalid='ignore'):
-                    if kind == 'nonfinite':
-                        mask = ~np.isfinite(v)
-                    elif kind == 'out_of_range':
-                        mask = np.abs(v) > bound
-                    else:  # near_zero
-                        mask = np.abs(v) < bound
-            if mask.any():  # the usual case: nothing to mark
-                for k in np.flatnonzero(mask & ~bad):
-                    reasons[k] = f'{kind}:{name}'
-                bad |= mask
-        return reasons
+    def reset(self) -> None:
+        """Forget the estimate; the next good sample initialises it."""
+        self.observer.reset()
+        self.counts.events['reset'] += 1
 
-    def check_one(self, sample: Dict[str, float]) -> Optional[str]:
-        """Return None if one sample (plain floats) is valid, else the reason: as :meth:`check`."""
-        for name, kind, bound in self._rules_cache:
-            if name not in sample:
-                if kind == 'missing':
-                    return f'missing:{name}'
-                continue
-            v = sample[name]
-            if kind == 'nonfinite':
-                if not math.isfinite(v):
-                    return f'nonfinite:{name}'
-            elif kind == 'out_of_range':
-                if abs(v) > bound:
-                    return f'out_of_range:{name}'
-            elif kind == 'near_zero' and abs(v) < bound:
-                return f'near_zero:{name}'
-        return None
+    def _skipped(self, reason: str) -> None:
+        self.counts.skipped[reason] += 1
+        self.last_skip = reason
 
-    def policy(self, t: float, t_last: Optional[float]) -> Tuple[str, Optional[str]]:
-        """Return what the time policy does with a valid sample at t [s] after t_last.
+    def _new_estimate(self, t: float, label: str) -> None:
+        self.observer.reset()
+        self.gate.clear()
+        self.counts.events[label] += 1
+        if self.monitor is not None:
+            self.monitor.new_estimate(t)
 
-        ('skip', reason): 'duplicate_stamp' or 'backwards_stamp' (a step back shorter
-        than backward_reset); ('new', event): start a new estimate, event 'init',
-        'time_jump_reset' (a longer step back) or 'gap_reinit' (a gap over max_gap);
-        ('step', None): continue the estimate.
-        """
-        if t_last is None:
-            return 'new', 'init'
-        dt = t - t_last
-        if dt == 0:
-            return 'skip', 'duplicate_stamp'
-        if dt < 0:
-            if -dt < self.limits.backward_reset:
-                return 'skip', 'backwards_stamp'
-            return 'new', 'time_jump_reset'
-        if dt > self.limits.max_gap:
-            return 'new', 'gap_reinit'
-        return 'step', None
-
+    # ------------------------------------------------------------ the definition
     def process_one(self, sample: Dict[str, float]) -> Optional[Dict[str, float]]:
-        """Estimate from one sample of plain floats (the live path).
+        """Estimate from one sample of plain floats: the definition (module docstring).
 
-        As :meth:`process` on one sample: return the physical estimate, or None
-        when it is skipped (counted).
+        Return the physical estimate, or None when the sample is skipped (counted).
+        ``sample`` is not changed.
         """
-        reason = self.check_one(sample)
+        reason = self.rules.first_failure(sample)
         if reason is None:
-            action, label = self.policy(sample['t'], self.observer.t)
+            action, label = policy(sample['t'], self.observer.t, self.limits)
             if action == 'skip':
                 reason = label
         if reason is not None:
             self._skipped(reason)
             return None
-        obs = self.observer
         if action == 'new':
-            obs.reset()
-            self.events[label] += 1
+            self._new_estimate(sample['t'], label)
+        if self.gate.signals:
+            sample = dict(sample)
+            hits = self.gate.gate_one(sample)
+            if hits:
+                self.counts.events['current_outlier'] += hits
+        obs = self.observer
         try:
             y, u, tau = self.design.model.measure_one(sample)
             s = obs.step_one(sample['t'], y, u, tau)
             phys = self.design.physical_one(s, sample)
-            finite = all(math.isfinite(v) for v in phys.values())
+            finite = all(math.isfinite(v) for v in phys.values()) and \
+                all(math.isfinite(v) for v in s)
         except (ArithmeticError, ValueError):  # math.exp overflow where numpy gives inf
             finite = False
         if not finite:
-            self._skipped('nonfinite_estimate')  # see process()
+            self._skipped('nonfinite_estimate')
             obs.reset()
             return None
-        self.accepted += 1
+        if self.monitor is not None:
+            C = self.design.system.C
+            self.monitor.update_one(sample['t'], [yi - sum(c * x for c, x in zip(row, s))
+                                                  for yi, row in zip(y, C.tolist())])
+        self.counts.accepted += 1
         return phys
 
-    def _skipped(self, reason: str) -> None:
-        self.counts[reason] += 1
-        self.last_skip = reason
-
+    # ------------------------------------------------------------ its vectorisation
     def process(self, sig: Dict[str, np.ndarray]) -> EstimateBatch:
-        """Run the observer over N samples: sig['t'] [s] and the named signal arrays."""
-        sig = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in sig.items()}
+        """Run :meth:`process_one`'s semantics over N samples: sig['t'] [s] and the arrays."""
+        sig = {k: np.array(np.atleast_1d(v), dtype=float) for k, v in sig.items()}
         t = sig['t']
         N = len(t)
-        if N == 0:
-            return EstimateBatch(t=t, states=np.empty((0, self.design.system.n)), physical={},
-                                 index=np.empty(0, dtype=int), skipped=[], events=[])
-        reasons = self.check(sig)
-        skipped: List[Tuple[int, str]] = []
-        events: List[Tuple[int, str]] = []
-        segments: List[Tuple[bool, List[int]]] = []  # (re-initialise first?, indices)
-        obs = self.observer
-        t_last = obs.t
-        tl = t.tolist()
-        for k in range(N):
-            if reasons[k] is not None:
-                skipped.append((k, reasons[k]))
-                continue
-            tk = tl[k]
-            action, label = self.policy(tk, t_last)
-            if action == 'skip':
-                skipped.append((k, label))
-                continue
-            if action == 'new':
-                segments.append((True, [k]))
-                events.append((k, label))
-            elif segments:
-                segments[-1][1].append(k)
-            else:
-                segments.append((False, [k]))
-            t_last = tk
-        rows, index = [], []
-        for reinit, idx in segments:
-            idx = np.asarray(idx)
-            part = {name: sig[name][idx] for name in self.required}
-            if 'load_torque' in sig:
-                part['load_torque'] = sig['load_torque'][idx]
-            Y, U, tau = self.design.model.measurements(part)
-            if reinit:
-                obs.reset()
-            rows.append(obs.run(t[idx], Y, U, tau))
-            index.append(idx)
         n = self.design.system.n
-        states = np.vstack(rows) if rows else np.empty((0, n))
-        index_arr = np.concatenate(index) if index else np.empty(0, dtype=int)
-        used = {name: sig[name][index_arr] for name in self.required}
-        physical = self.design.physical(states, used) if len(index_arr) else {}
-        ok = np.all(np.isfinite(states), axis=1) if len(states) else np.ones(0, dtype=bool)
-        if not np.all(ok):
-            # The maths is exact and the inputs are checked, so this should not happen;
-            # if it does, never hand out a non-finite estimate: skip and restart.
-            for k in index_arr[~ok]:
-                skipped.append((int(k), 'nonfinite_estimate'))
-            states, index_arr = states[ok], index_arr[ok]
-            physical = {k: v[ok] for k, v in physical.items()}
-            obs.reset()
+        reasons = self.rules.failures(sig, N)
+        skipped: List[Tuple[int, str]] = [(k, r) for k, r in enumerate(reasons)
+                                          if r is not None]
+        events: List[Tuple[int, str]] = []
+        valid = np.array([r is None for r in reasons], dtype=bool)
+        rows_out, index_out = [], []
+        start = 0
+        t_last = self.observer.t
+        while start < N:
+            steps, _ = plan(t[start:], valid[start:], t_last, self.limits)
+            # runs of used samples: each 'new' starts one
+            runs: List[Tuple[bool, str, List[int]]] = []
+            for j, st in enumerate(steps):
+                if st is None:
+                    continue
+                k = start + j
+                action, label = st
+                if action == 'skip':
+                    skipped.append((k, label))
+                elif action == 'new':
+                    runs.append((True, label, [k]))
+                elif runs:
+                    runs[-1][2].append(k)
+                else:
+                    runs.append((False, '', [k]))
+            restart = None
+            for fresh, label, idx in runs:
+                idx = np.asarray(idx)
+                if fresh:
+                    self._new_estimate(float(t[idx[0]]), label)
+                    events.append((int(idx[0]), label))
+                states, phys, ok, Y = self._run(sig, idx, fresh, events)
+                bad = np.flatnonzero(~ok)
+                if len(bad):  # as process_one: skip the first, restart at the next
+                    j = int(bad[0])
+                    keep = idx[:j]
+                    self.observer.reset()
+                    rows_out.append((states[:j], {k: v[:j] for k, v in phys.items()}))
+                    index_out.append(keep)
+                    self._monitor(t[keep], Y[:j], states[:j])
+                    skipped.append((int(idx[j]), 'nonfinite_estimate'))
+                    restart = int(idx[j]) + 1
+                    break
+                rows_out.append((states, phys))
+                index_out.append(idx)
+                self._monitor(t[idx], Y, states)
+            if restart is None:
+                break
+            start, t_last = restart, None
         for _, reason in skipped:
             self._skipped(reason)
-        for _, event in events:
-            self.events[event] += 1
-        self.accepted += len(index_arr)
-        return EstimateBatch(t=t[index_arr], states=states, physical=physical,
-                             index=index_arr, skipped=sorted(skipped), events=events)
+        index = np.concatenate(index_out) if index_out else np.empty(0, dtype=int)
+        states = np.vstack([r[0] for r in rows_out]) if rows_out else np.empty((0, n))
+        physical: Dict[str, np.ndarray] = {}
+        if rows_out:
+            for key in rows_out[0][1]:
+                physical[key] = np.concatenate([r[1][key] for r in rows_out])
+        self.counts.accepted += len(index)
+        return EstimateBatch(t=t[index], states=states, physical=physical, index=index,
+                             skipped=sorted(skipped), events=events)
+
+    def _run(self, sig, idx: np.ndarray, fresh: bool, events: list):
+        """Gate, measure and step one run of used samples; return states, physical, ok, Y."""
+        if self.gate.signals:
+            hits = self.gate.gate_block(sig, idx, fresh)
+            for k in idx[hits > 0]:
+                for _ in range(int(hits[idx.tolist().index(k)])):
+                    events.append((int(k), 'current_outlier'))
+            if hits.any():
+                self.counts.events['current_outlier'] += int(hits.sum())
+        part = {name: sig[name][idx] for name in self.required}
+        if 'load_torque' in sig:
+            part['load_torque'] = sig['load_torque'][idx]
+        Y, U, tau = self.design.model.measurements(part)
+        with np.errstate(all='ignore'):
+            states = self.observer.run(sig['t'][idx], Y, U, tau)
+            phys = self.design.physical(states, part)
+        ok = np.all(np.isfinite(states), axis=1)
+        for v in phys.values():
+            ok &= np.isfinite(v)
+        return states, phys, ok, Y
+
+    def _monitor(self, t: np.ndarray, Y: np.ndarray, states: np.ndarray) -> None:
+        if self.monitor is not None and len(t):
+            self.monitor.update_block(t, Y - states @ self.design.system.C.T)

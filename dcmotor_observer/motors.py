@@ -1,20 +1,31 @@
-"""The paper's three DC motors: physical plants and their output-injection forms.
+"""The paper's three DC motors: physical data, true plants, and output-injection models.
 
 Each motor has
 
-* a physical parameter set in SI units (:class:`MotorParameters`);
-* the true nonlinear plant, eq. (20) / (27) / (32), used by the simulator;
-* an :class:`ObserverModel`: the change of coordinates into output-injection
-  form (1) and back, its A, B, C, Z, g, and the paper's gain structure
-  (26) / (31) / (41) with the conditions under which it contracts.
+* a physical parameter set in SI units (:class:`MotorParameters`), with friction;
+* the true nonlinear plant, eq. (20) / (27) / (32) (:func:`make_plant`), which the
+  simulator integrates (Coulomb friction and stiction are handled by its integrator);
+* :class:`ObserverModel` s: the change of coordinates into the output-injection form
+  (1) and back (:class:`SignalMaps`), A, B, C, Z, g, and a gain structure
+  (:class:`GainStructure`: the paper's (26) / (31) / (41) with the conditions under
+  which it contracts).
 
-A current-fed variant serves drives that expose position and current but not
-voltage: the measured current is an input that drives the mechanical
-subsystem, and only the position is an output.
+Three observer models (``observer.model``):
 
-Measured signals are named (all SI): ``position`` [rad], ``armature_current``
-[A], ``field_current`` [A], ``armature_voltage`` [V], ``field_voltage`` [V],
-``load_torque`` [N*m] (a known load, optional, default 0).
+``full``
+    the paper's: position (or both currents, field motor) measured, voltages as inputs.
+``current_fed``
+    for drives that report position and current but no voltage: the measured current
+    drives the mechanics as an exact input; only the position is an output.
+``current_filtered``
+    also without voltage, for noisy currents: the motor's acceleration
+    a_m = torque(i) / J is a state (a random walk) that the current measures with
+    noise, z = torque(i_measured) / J. The observer weighs the current against the
+    position instead of trusting it as exact (docs/tuning.md).
+
+Measured signals are named (all SI): ``position`` [rad], ``armature_current`` [A],
+``field_current`` [A], ``armature_voltage`` [V], ``field_voltage`` [V], ``load_torque``
+[N*m] (a known load, optional, default 0).
 """
 
 from dataclasses import dataclass, fields
@@ -23,38 +34,27 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+from .errors import FieldError
+from .schema import MOTOR_TYPES, OBSERVER_MODELS
 from .system import OutputInjectionSystem, zero_injection
-
-MOTOR_TYPES = ('armature', 'series', 'field')
-OBSERVER_MODELS = ('full', 'current_fed')
-
-SIGNAL_UNITS = {
-    'position': 'rad',
-    'velocity': 'rad/s',
-    'armature_current': 'A',
-    'field_current': 'A',
-    'armature_voltage': 'V',
-    'field_voltage': 'V',
-    'load_torque': 'N*m',
-}
 
 
 @dataclass(frozen=True)
 class MotorParameters:
     """Physical motor data in SI units; symbols as in eq. (20).
 
-    kind: 'armature' (separately excited or permanent magnet, armature
-    controlled, eq. (21)), 'series' (eq. (27)) or 'field' (field controlled,
-    eq. (32)).
+    kind: 'armature' (separately excited or permanent magnet, armature controlled,
+    eq. (21)), 'series' (eq. (27)) or 'field' (field controlled, eq. (32)).
     Rt [ohm], Lt [H]: armature resistance and inductance.
-    Rw [ohm], Lw [H]: field resistance and inductance (series: the field
-    winding in series with the armature; the model uses Rt + Rw, Lt + Lw).
+    Rw [ohm], Lw [H]: field resistance and inductance (series: the field winding in
+    series with the armature; the model uses Rt + Rw, Lt + Lw).
     Laf [H] = Km * Lw: mutual inductance; torque = Laf * iw * it [N*m].
     iw [A]: constant field current of an armature-controlled motor.
-    K [N*m/A]: torque constant Km * Lw * iw of an armature-controlled motor;
-    when > 0 it is used directly (a permanent-magnet motor) and Laf, iw are
-    ignored.
+    K [N*m/A]: torque constant Km * Lw * iw of an armature-controlled motor; when > 0 it
+    is used directly (a permanent-magnet motor) and Laf, iw are ignored.
     J [kg*m^2]: rotor inertia; Bv [N*m*s/rad]: viscous friction.
+    Fc_pos, Fc_neg [N*m]: Coulomb friction turning forward / backward; Fs [N*m]: the
+    breakaway torque at rest (0: the Coulomb friction of the direction).
     """
 
     kind: str
@@ -67,43 +67,56 @@ class MotorParameters:
     Laf: float = 0.0
     iw: float = 0.0
     K: float = 0.0
+    Fc_pos: float = 0.0
+    Fc_neg: float = 0.0
+    Fs: float = 0.0
 
     def __post_init__(self):
         """Check every value against its physical rule; name the offender."""
         if self.kind not in MOTOR_TYPES:
-            raise ValueError(
-                f'motor.type: {self.kind!r} is not one of {", ".join(MOTOR_TYPES)}')
+            raise FieldError('MotorParameters.kind', self.kind,
+                             f'is not one of {", ".join(MOTOR_TYPES)}')
         for f in fields(self):
             if f.name == 'kind':
                 continue
             value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(
-                    f'motor.{_PARAM_NAMES[f.name]}: {value!r} must be a finite number')
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or \
+                    not math.isfinite(value):
+                raise FieldError(f'MotorParameters.{f.name}', value, 'must be a finite number')
         positive = ['Lt', 'J']
-        nonnegative = ['Rt', 'Bv', 'Rw', 'Lw', 'Laf', 'iw', 'K']
+        nonnegative = ['Rt', 'Bv', 'Rw', 'Lw', 'Laf', 'iw', 'K', 'Fc_pos', 'Fc_neg', 'Fs']
         if self.kind == 'field':
             positive += ['Rt', 'Rw', 'Lw', 'Laf']
         if self.kind == 'series':
             positive += ['Laf']
             if self.Rt + self.Rw <= 0:
-                raise ValueError(
-                    f'motor.armature_resistance + motor.field_resistance: {self.Rt + self.Rw!r} '
-                    'must be > 0 (series motor, total resistance)')
+                raise FieldError('MotorParameters.Rt', self.Rt,
+                                 f'plus the field resistance {self.Rw!r} must be > 0 '
+                                 '(series motor, total resistance)')
         for name in positive:
             if getattr(self, name) <= 0:
-                raise ValueError(
-                    f'motor.{_PARAM_NAMES[name]}: {getattr(self, name)!r} must be > 0 '
-                    f'({self.kind} motor)')
+                raise FieldError(f'MotorParameters.{name}', getattr(self, name),
+                                 f'must be > 0 ({self.kind} motor)')
         for name in nonnegative:
             if getattr(self, name) < 0:
-                raise ValueError(
-                    f'motor.{_PARAM_NAMES[name]}: {getattr(self, name)!r} must be >= 0')
+                raise FieldError(f'MotorParameters.{name}', getattr(self, name),
+                                 'must be >= 0')
         if self.kind == 'armature' and self.torque_constant <= 0:
-            raise ValueError(
-                f'motor.torque_constant: {self.K!r} and motor.mutual_inductance * '
-                f'motor.field_current: {self.Laf * self.iw!r}: one must be > 0 '
-                '(armature-controlled motor needs a torque constant)')
+            raise FieldError('MotorParameters.K', self.K,
+                             f'and mutual_inductance * field_current = {self.Laf * self.iw!r}: '
+                             'one must be > 0 (an armature-controlled motor needs a torque '
+                             'constant)')
+        for name in ('Rt', 'Lt', 'Rw', 'Lw', 'Laf', 'K', 'J', 'Bv'):
+            v = getattr(self, name)
+            if v and not 1e-150 < abs(v) < 1e150:
+                raise FieldError(f'MotorParameters.{name}', v, 'is outside 1e-150 .. 1e150 '
+                                 '(not a physical motor; rescale the units)')
+        for a, b in (('Bv', 'J'), ('Rt', 'Lt')):
+            ratio = getattr(self, a) / getattr(self, b)
+            if not ratio < 1e12:
+                raise FieldError(f'MotorParameters.{a}', getattr(self, a),
+                                 f'/ {b} = {ratio:.3g} 1/s is beyond 1e12 1/s (a time '
+                                 'constant below a picosecond)')
 
     @property
     def torque_constant(self) -> float:
@@ -120,6 +133,28 @@ class MotorParameters:
         """Return Lt + Lw [H], the series motor's inductance (27)."""
         return self.Lt + self.Lw
 
+    @property
+    def has_coulomb_friction(self) -> bool:
+        """Return whether the motor has Coulomb friction or stiction."""
+        return bool(self.Fc_pos or self.Fc_neg or self.Fs)
+
+    def breakaway(self, direction: float) -> float:
+        """Return the torque [N*m] that starts the motor from rest in this direction."""
+        fc = self.Fc_pos if direction > 0 else self.Fc_neg
+        return max(self.Fs, fc)
+
+    def coulomb(self, direction: float) -> float:
+        """Return the signed Coulomb friction torque [N*m] while moving in a direction."""
+        return self.Fc_pos if direction > 0 else -self.Fc_neg
+
+    def torque(self, it, iw=None, xp=math):
+        """Return the motor torque [N*m] for armature current it (and field current iw)."""
+        if self.kind == 'armature':
+            return self.torque_constant * it
+        if self.kind == 'series':
+            return self.Laf * it * it
+        return self.Laf * iw * it
+
     def paper_coefficients(self) -> Dict[str, float]:
         """Return the paper's coefficients of (21), (27) or (32) for this motor."""
         if self.kind == 'armature':
@@ -134,14 +169,6 @@ class MotorParameters:
                 'c1': self.Laf / self.J, 'c2': self.Bv / self.J}
 
 
-# Parameter names as the config files spell them (the error messages use these).
-_PARAM_NAMES = {
-    'Rt': 'armature_resistance', 'Lt': 'armature_inductance', 'Rw': 'field_resistance',
-    'Lw': 'field_inductance', 'Laf': 'mutual_inductance', 'iw': 'field_current',
-    'K': 'torque_constant', 'J': 'inertia', 'Bv': 'viscous_friction',
-}
-
-
 # --------------------------------------------------------------------------- plants
 
 
@@ -149,9 +176,10 @@ _PARAM_NAMES = {
 class Plant:
     """The true nonlinear motor, for simulation.
 
-    state_names: physical states; input_names: voltages [V]. ``rhs(x, u, M_Z)``
-    is eq. (20) / (27) / (32) with the load torque M_Z [N*m]. The field
-    controlled plant also carries the position (theta' = omega), which the
+    state_names: physical states (position first, velocity last); input_names: voltages
+    [V]. ``rhs(x, u, MZ)`` is eq. (20) / (27) / (32) with the load torque MZ [N*m]
+    (viscous friction included; Coulomb friction is added to MZ by the integrator).
+    The field-controlled plant also carries the position (theta' = omega), which the
     sensorless observer does not use but the simulator publishes as truth.
     """
 
@@ -160,10 +188,15 @@ class Plant:
     input_names: Tuple[str, ...]
     rhs: Callable[[np.ndarray, np.ndarray, float], np.ndarray]
 
+    @property
+    def velocity_index(self) -> int:
+        """Return the index of the velocity state (the last)."""
+        return len(self.state_names) - 1
+
     def signals(self, X: np.ndarray, U: np.ndarray) -> Dict[str, np.ndarray]:
         """Map plant states X (N x n) and inputs U (N x r) to the named signals."""
         out = {name: X[:, i] for i, name in enumerate(self.state_names)}
-        for i, name in enumerate(self.input_names):
+        for i, name in zip(range(np.shape(U)[1]), self.input_names):
             out[name] = U[:, i]
         return out
 
@@ -215,14 +248,64 @@ class Condition:
 
 
 @dataclass(frozen=True)
-class ObserverModel:
-    """A motor in output-injection coordinates, with its paper gain structure.
+class GainStructure:
+    """A structured gain matrix: its free gains, the paper's values, and its conditions.
 
-    ``system`` is the form (1) in observer coordinates s. ``signals`` lists the
-    measured signals it needs. ``measurements(sig)`` maps named signal arrays
-    to (Y, U, tau): outputs in s-coordinates, inputs, and the known load
-    tau = M_Z / J [rad/s^2]. ``gain_matrix(free)`` is the paper's G with its
-    free gains; ``conditions(free)`` its tuning conditions.
+    ``matrix(*free)`` returns G (n x m); ``conditions(*free)`` the conditions under
+    which A - GC contracts in the spectral norm (empty when there is no closed form).
+    """
+
+    names: Tuple[str, ...]
+    paper: Tuple[float, ...]
+    equation: str
+    matrix: Callable[..., np.ndarray]
+    conditions: Callable[..., List[Condition]]
+
+
+@dataclass(frozen=True)
+class SignalMaps:
+    """Physical signals <-> observer coordinates, written once in column form.
+
+    Each map takes ``xp``: numpy for arrays of N samples, ``math`` for one sample of
+    plain floats, so one formula serves the batch and the live path.
+    ``measure(sig, xp) -> (y columns, u columns)``; ``physical(s, sig, xp) -> dict``
+    (the estimate in physical units); ``from_plant(X)``: true plant states -> observer
+    coordinates (for the simulation's error).
+    """
+
+    measure: Callable
+    physical: Callable
+    from_plant: Callable
+
+
+@dataclass(frozen=True)
+class NoiseMaps:
+    """How sensor noise reaches the observer (for the noise prediction and tuning).
+
+    ``output_std(sensors)``: the std of each output's noise in observer coordinates
+    (per sample); ``input_effect(sensors)``: n x r, the change of x' per unit input
+    noise, times that noise's std (current noise of current-fed inputs; voltages are
+    exact); ``process(sensors, model_noise)``: the continuous process-noise intensity
+    (n x n) of the model's own random-walk states (current_filtered's a_m);
+    ``output_jacobian(sensors)``: dg/dy (n x m) at a typical operating point (standstill
+    at the typical current), how output noise also enters through g (None: g does not
+    depend on y).
+    """
+
+    output_std: Callable
+    input_effect: Callable
+    process: Callable
+    output_jacobian: Optional[Callable] = None
+
+
+@dataclass(frozen=True)
+class ObserverModel:
+    """A motor in output-injection coordinates, with its gain structure and maps.
+
+    ``system`` is the form (1) in observer coordinates s; ``signals`` lists the measured
+    signals it needs, ``inputs`` those that enter as inputs u; ``input_hold``: 'zoh' for
+    voltages (a digital drive holds its command over a sample period), 'foh' for
+    measured currents (continuous signals, taken linear between samples).
     """
 
     name: str
@@ -230,63 +313,88 @@ class ObserverModel:
     system: OutputInjectionSystem
     signals: Tuple[str, ...]
     inputs: Tuple[str, ...]
-    free_gain_names: Tuple[str, ...]
-    paper_gains: Tuple[float, ...]
-    equation: str
+    structure: GainStructure
+    maps: SignalMaps
+    noise: NoiseMaps
     velocity_index: int
     position_index: Optional[int]
-    _measure: Callable = None
-    _gains: Callable = None
-    _conditions: Callable = None
-    _physical: Callable = None
-    _from_plant: Callable = None
+    input_hold: str = 'foh'
+
+    @property
+    def free_gain_names(self) -> Tuple[str, ...]:
+        """Return the names of the structure's free gains."""
+        return self.structure.names
+
+    @property
+    def paper_gains(self) -> Tuple[float, ...]:
+        """Return the structure's example gains (the paper's where it has them)."""
+        return self.structure.paper
+
+    @property
+    def equation(self) -> str:
+        """Return where the structure comes from, e.g. 'eq. (26)'."""
+        return self.structure.equation
 
     def measurements(self, sig: Dict[str, np.ndarray]
                      ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return (Y, U, tau) in observer coordinates from named signal arrays."""
         cols = {k: np.asarray(v, dtype=float) for k, v in sig.items()}
-        y, u = self._measure(cols, np)
+        with np.errstate(all='ignore'):
+            y, u = self.maps.measure(cols, np)
         N = len(np.atleast_1d(cols[self.signals[0]]))
         Y = np.column_stack([np.broadcast_to(c, (N,)) for c in y])
-        U = np.column_stack([np.broadcast_to(c, (N,)) for c in u])
+        U = np.column_stack([np.broadcast_to(c, (N,)) for c in u]) if u else np.empty((N, 0))
         MZ = np.asarray(sig.get('load_torque', np.zeros(N)), dtype=float)
         return Y, U, np.broadcast_to(MZ, (N,)) / self.params.J
 
     def measure_one(self, sample: Dict[str, float]) -> Tuple[tuple, tuple, float]:
         """Return (y, u, tau) of one sample of plain floats (the live path)."""
-        y, u = self._measure(sample, math)
+        y, u = self.maps.measure(sample, math)
         return tuple(y), tuple(u), sample.get('load_torque', 0.0) / self.params.J
 
     def gain_matrix(self, free) -> np.ndarray:
-        """Return the paper's structured G for the free gains (eq. given by .equation)."""
+        """Return the structured G for the free gains (eq. given by .equation)."""
         free = tuple(float(v) for v in free)
         if len(free) != len(self.free_gain_names):
-            raise ValueError(
-                f'observer.gains: {list(free)} has {len(free)} values; the {self.name} '
-                f'structure {self.equation} takes {len(self.free_gain_names)} '
-                f'({", ".join(self.free_gain_names)})')
-        return self._gains(*free)
+            raise FieldError('ObserverDesign.gains', list(free),
+                             f'has {len(free)} values; the {self.name} structure '
+                             f'{self.equation} takes {len(self.free_gain_names)} '
+                             f'({", ".join(self.free_gain_names)})')
+        return self.structure.matrix(*free)
 
     def conditions(self, free) -> List[Condition]:
         """Return the tuning conditions of the structure at these free gains."""
-        return self._conditions(*[float(v) for v in free])
+        return self.structure.conditions(*[float(v) for v in free])
 
     def physical(self, S: np.ndarray, sig: Dict[str, np.ndarray]) -> Dict[str, np.ndarray]:
         """Map estimates S (N x n, observer coordinates) back to physical signals."""
-        return self._physical([S[:, i] for i in range(S.shape[1])],
-                              {k: np.asarray(v, dtype=float) for k, v in sig.items()}, np)
+        with np.errstate(all='ignore'):
+            return self.maps.physical([S[:, i] for i in range(S.shape[1])],
+                                      {k: np.asarray(v, dtype=float) for k, v in sig.items()},
+                                      np)
 
     def physical_one(self, s: Sequence[float], sample: Dict[str, float]) -> Dict[str, float]:
         """Map one estimate (plain floats, observer coordinates) to physical signals."""
-        return self._physical(s, sample, math)
+        return self.maps.physical(s, sample, math)
 
     def from_plant(self, X: np.ndarray) -> np.ndarray:
         """Map true plant states X (N x n_plant) into observer coordinates."""
-        return self._from_plant(np.atleast_2d(X))
+        return self.maps.from_plant(np.atleast_2d(X))
 
 
 def _col(values):
     return np.asarray(values, dtype=float).reshape(-1, 1)
+
+
+def _quantum_std(sensors) -> float:
+    """Return the std [rad] of encoder quantisation, q / sqrt(12) (a floor of 1e-12 rad)."""
+    return max(sensors.quantum() / math.sqrt(12.0), 1e-12)
+
+
+def _no_process(n):
+    def process(sensors, model_noise):
+        return np.zeros((n, n))
+    return process
 
 
 def _armature(p: MotorParameters) -> ObserverModel:
@@ -312,10 +420,13 @@ def _armature(p: MotorParameters) -> ObserverModel:
     def physical(s, sig, xp):
         return {'position': s[0], 'armature_current': s[1], 'velocity': s[2]}
 
-    return ObserverModel('armature', p, system, ('position', 'armature_current',
-                                                 'armature_voltage'),
-                         ('armature_voltage',), ('g11', 'g22'), (1000.0, 0.0), 'eq. (26)',
-                         2, 0, measure, gains, conditions, physical, lambda X: X[:, :3].copy())
+    noise = NoiseMaps(lambda s: [_quantum_std(s), s.current_noise_std],
+                      lambda s: np.zeros((3, 1)), _no_process(3))
+    return ObserverModel(
+        'armature', p, system, ('position', 'armature_current', 'armature_voltage'),
+        ('armature_voltage',),
+        GainStructure(('g11', 'g22'), (1000.0, 0.0), 'eq. (26)', gains, conditions),
+        SignalMaps(measure, physical, lambda X: X[:, :3].copy()), noise, 2, 0, 'zoh')
 
 
 def _series(p: MotorParameters) -> ObserverModel:
@@ -354,10 +465,19 @@ def _series(p: MotorParameters) -> ObserverModel:
     def from_plant(X):
         return np.column_stack([X[:, 0], np.log(np.abs(X[:, 1])), X[:, 2]])
 
-    return ObserverModel('series', p, system, ('position', 'armature_current',
-                                               'armature_voltage'),
-                         ('armature_voltage',), ('g11', 'g22'), (200.0, 200.0), 'eq. (31)',
-                         2, 0, measure, gains, conditions, physical, from_plant)
+    def jacobian(s):
+        # dg/ds2 at |i| = typical, u = R i (standstill): [0, -b1 u / i, 2 c1 i^2]
+        i = s.typical_current
+        return np.array([[0.0, 0.0], [0.0, -a1], [0.0, 2.0 * c1 * i * i]])
+
+    # noise of ln|i| ~ sigma_i / |i| at the typical current
+    noise = NoiseMaps(lambda s: [_quantum_std(s), s.current_noise_std / s.typical_current],
+                      lambda s: np.zeros((3, 1)), _no_process(3), jacobian)
+    return ObserverModel(
+        'series', p, system, ('position', 'armature_current', 'armature_voltage'),
+        ('armature_voltage',),
+        GainStructure(('g11', 'g22'), (200.0, 200.0), 'eq. (31)', gains, conditions),
+        SignalMaps(measure, physical, from_plant), noise, 2, 0, 'zoh')
 
 
 def _field(p: MotorParameters) -> ObserverModel:
@@ -397,21 +517,34 @@ def _field(p: MotorParameters) -> ObserverModel:
     def from_plant(X):
         return np.column_stack([X[:, 1] / X[:, 2], X[:, 2], X[:, 3]])
 
+    def output_std(s):
+        # s1 = it/iw with both currents noisy, at it ~ iw ~ the typical current
+        return [math.sqrt(2.0) * s.current_noise_std / s.typical_current, s.current_noise_std]
+
+    def jacobian(s):
+        # dg/d(s1, s2) at s1 = 1, s2 = iw = typical, standstill (v1 = a1 s1 s2, v2 = b1 s2)
+        s2 = s.typical_current
+        return np.array([[-b1, (b1 - a1) / s2], [0.0, 0.0], [c1 * s2 * s2, 2.0 * c1 * s2]])
+
     g11, g22 = field_closed_form(p)
-    return ObserverModel('field', p, system, ('armature_current', 'field_current',
-                                              'armature_voltage', 'field_voltage'),
-                         ('armature_voltage', 'field_voltage'), ('g11', 'g22'), (g11, g22),
-                         'eq. (41)', 2, None, measure, gains, conditions, physical, from_plant)
+    return ObserverModel(
+        'field', p, system,
+        ('armature_current', 'field_current', 'armature_voltage', 'field_voltage'),
+        ('armature_voltage', 'field_voltage'),
+        GainStructure(('g11', 'g22'), (g11, g22), 'eq. (41)', gains, conditions),
+        SignalMaps(measure, physical, from_plant),
+        NoiseMaps(output_std, lambda s: np.zeros((3, 2)), _no_process(3), jacobian), 2, None,
+        'zoh')
 
 
 def field_closed_form(p: MotorParameters, lambda3: Optional[float] = None) -> Tuple[float, float]:
-    """Return Example 3's gains (g11, g22) for real, equal eigenvalues (NOTES.md).
+    """Return Example 3's gains (g11, g22) for real, equal eigenvalues (docs/derivations.md).
 
     With G of (41) the eigenvalues are -b1 - g22 and the roots of
-    (lambda - p)(lambda + c2) + a2^2 = 0, p = b1 - a1 - g11. They are a double
-    real root at p = -c2 - 2|a2|, i.e. g11 = b1 - a1 + c2 + 2|a2|, placed at
-    lambda = -(c2 + |a2|). ``lambda3`` [1/s] places the third eigenvalue
-    (g22 = -lambda3 - b1); by default at the double root.
+    (lambda - p)(lambda + c2) + a2^2 = 0, p = b1 - a1 - g11. They are a double real root
+    at p = -c2 - 2|a2|, i.e. g11 = b1 - a1 + c2 + 2|a2|, placed at lambda = -(c2 + |a2|).
+    ``lambda3`` [1/s] places the third eigenvalue (g22 = -lambda3 - b1); by default at
+    the double root.
     """
     k = p.paper_coefficients() if p.kind == 'field' else MotorParameters(
         'field', p.Rt, p.Lt, p.J, p.Bv, p.Rw, p.Lw, p.Laf).paper_coefficients()
@@ -424,23 +557,40 @@ def field_closed_form(p: MotorParameters, lambda3: Optional[float] = None) -> Tu
     return g11, -lambda3 - b1
 
 
+def _torque_per_inertia(p: MotorParameters):
+    """Return (inputs, torque/J as a function of the current columns, its sensitivity).
+
+    The sensitivity is |d(torque/J)/d(current)| at the typical current, per input: how
+    current noise becomes acceleration noise.
+    """
+    if p.kind == 'armature':
+        k = p.torque_constant / p.J
+
+        def f(u, xp):
+            return k * u[0]
+        return ('armature_current',), f, lambda s: [k]
+    k = p.Laf / p.J
+    if p.kind == 'series':
+        def f(u, xp):
+            return k * u[0] * u[0]
+        return ('armature_current',), f, lambda s: [2.0 * k * s.typical_current]
+
+    def f(u, xp):
+        return k * u[0] * u[1]
+    return ('armature_current', 'field_current'), f, \
+        lambda s: [k * s.typical_current, k * s.typical_current]
+
+
 def _current_fed(p: MotorParameters) -> ObserverModel:
-    k_J = {'armature': p.torque_constant / p.J}.get(p.kind, p.Laf / p.J)
     d = -p.Bv / p.J
+    inputs, accel, sens = _torque_per_inertia(p)
     if p.kind == 'armature':
         g = zero_injection(2)
-        B = _col([0, k_J])
-        inputs = ('armature_current',)
-    elif p.kind == 'series':
-        def g(y, u, xp):
-            return 0.0, k_J * u[0] * u[0]
-        B = np.zeros((2, 1))
-        inputs = ('armature_current',)
+        B = _col([0, p.torque_constant / p.J])
     else:
         def g(y, u, xp):
-            return 0.0, k_J * u[0] * u[1]
-        B = np.zeros((2, 2))
-        inputs = ('armature_current', 'field_current')
+            return 0.0, accel(u, xp)
+        B = np.zeros((2, len(inputs)))
     system = OutputInjectionSystem(
         A=[[0, 1], [0, d]], B=B, C=[[1, 0]], Z=_col([0, -1]), g_columns=g,
         state_names=('position', 'velocity'), output_names=('position',),
@@ -464,16 +614,77 @@ def _current_fed(p: MotorParameters) -> ObserverModel:
     def from_plant(X):
         return np.column_stack([X[:, 0], X[:, -1]])
 
-    return ObserverModel('current_fed', p, system, ('position',) + inputs, inputs, ('g1',),
-                         (1000.0,), 'G = [g1, 1]^T (analogue of (26))', 1, 0, measure,
-                         gains, conditions, physical, from_plant)
+    def input_effect(s):
+        E = np.zeros((2, len(inputs)))
+        E[1, :] = np.asarray(sens(s)) * s.current_noise_std
+        return E
+
+    return ObserverModel(
+        'current_fed', p, system, ('position',) + inputs, inputs,
+        GainStructure(('g1',), (1000.0,), 'G = [g1, 1]^T (analogue of (26))', gains,
+                      conditions),
+        SignalMaps(measure, physical, from_plant),
+        NoiseMaps(lambda s: [_quantum_std(s)], input_effect, _no_process(2)), 1, 0)
+
+
+def _current_filtered(p: MotorParameters) -> ObserverModel:
+    """Position and motor acceleration a_m = torque(i)/J, both measured (a_m noisily)."""
+    d = -p.Bv / p.J
+    inputs, accel, sens = _torque_per_inertia(p)
+    system = OutputInjectionSystem(
+        A=[[0, 1, 0], [0, d, 1], [0, 0, 0]], B=np.zeros((3, 0)), C=[[1, 0, 0], [0, 0, 1]],
+        Z=_col([0, -1, 0]), g_columns=zero_injection(3),
+        state_names=('position', 'velocity', 'motor_accel'),
+        output_names=('position', 'motor_accel'), input_names=(),
+        state_units=('rad', 'rad/s', 'rad/s^2'))
+
+    def measure(sig, xp):
+        return (sig['position'], accel(tuple(sig[name] for name in inputs), xp)), ()
+
+    def gains(g1, g2):
+        # a structure of the (26) kind: A - GC = [[-g1, 1, 0], [-1, d, 1], [0, 0, -g2]]
+        return np.array([[g1, 0.0], [1.0, 0.0], [0.0, g2]])
+
+    def conditions(g1, g2):
+        return [Condition('g1 > 0', g1), Condition('g2 > 0', g2),
+                Condition(f'Bv/J > 0 (motor friction, d = {d:.6g})', -d)]
+
+    def physical(s, sig, xp):
+        out = {'position': s[0], 'velocity': s[1]}
+        if p.kind == 'armature':
+            out['armature_current'] = s[2] * p.J / p.torque_constant
+        return out
+
+    def from_plant(X):
+        # a_m from the true currents: armature/series X[:, 1]; field X[:, 1] (it), X[:, 2]
+        cur = (X[:, 1],) if len(inputs) == 1 else (X[:, 1], X[:, 2])
+        return np.column_stack([X[:, 0], X[:, -1], accel(cur, np)])
+
+    def output_std(s):
+        return [_quantum_std(s), float(np.hypot.reduce(np.asarray(sens(s)))) *
+                s.current_noise_std]
+
+    def process(s, model_noise):
+        Q = np.zeros((3, 3))
+        # the drive's current as a random walk: a_m' = (d a_m / d i) w, |w| ~ current_rate
+        Q[2, 2] = (float(np.hypot.reduce(np.asarray(sens(s)))) * model_noise.current_rate) ** 2
+        return Q
+
+    return ObserverModel(
+        'current_filtered', p, system, ('position',) + inputs, (),
+        GainStructure(('g1', 'g2'), (1000.0, 100.0),
+                      'G = [[g1, 0], [1, 0], [0, g2]] (analogue of (26))', gains, conditions),
+        SignalMaps(measure, physical, from_plant),
+        NoiseMaps(output_std, lambda s: np.zeros((3, 0)), process), 1, 0)
 
 
 def make_observer_model(p: MotorParameters, model: str = 'full') -> ObserverModel:
-    """Return the output-injection model of motor p: 'full' (the paper) or 'current_fed'."""
+    """Return the output-injection model of motor p for ``observer.model``."""
     if model == 'current_fed':
         return _current_fed(p)
+    if model == 'current_filtered':
+        return _current_filtered(p)
     if model != 'full':
-        raise ValueError(
-            f'observer.model: {model!r} is not one of {", ".join(OBSERVER_MODELS)}')
+        raise FieldError('ObserverDesign.model', model,
+                         f'is not one of {", ".join(OBSERVER_MODELS)}')
     return {'armature': _armature, 'series': _series, 'field': _field}[p.kind](p)

@@ -13,7 +13,9 @@ hold) and integrating exactly,
 so the estimate at t_k already uses y(t_k). The error obeys
 e_k = Phi e_{k-1} + r_k: Phi = exp((A - GC) dt) keeps the certificate,
 ||Phi|| <= exp(mu dt) (Definition 1), and r_k = O(dt^3) is the local error of
-interpolating y and u linearly between samples (zero when they are linear).
+interpolating y (and u, ``input_hold='foh'``) linearly between samples (zero when they
+are linear). With ``input_hold='zoh'`` the input u_(k-1) is held over the interval, as a
+digital drive holds its voltage command: w at the right end is then taken with u_(k-1).
 
 ``Observer.run`` processes whole arrays (the replay); ``Observer.step_one`` one
 sample in plain floats (the live node), with the same matrices from the same cache:
@@ -175,8 +177,17 @@ class Observer:
     """
 
     def __init__(self, system: OutputInjectionSystem, G: np.ndarray,
-                 x0_default: Optional[np.ndarray] = None, cache_size: int = 1024):
-        """Build the observer; ``cache_size`` discretisations are kept by dt."""
+                 x0_default: Optional[np.ndarray] = None, cache_size: int = 1024,
+                 input_hold: str = 'foh'):
+        """Build the observer; ``cache_size`` discretisations are kept by dt.
+
+        ``input_hold``: 'foh' takes the inputs u linear between samples, like the outputs
+        (measured continuous signals: currents); 'zoh' holds u_(k-1) over [t_(k-1), t_k]
+        (what a digital drive does with its voltage command).
+        """
+        if input_hold not in ('foh', 'zoh'):
+            raise ValueError(f'input_hold: {input_hold!r} is not foh or zoh')
+        self.zoh = input_hold == 'zoh' and system.B.shape[1] > 0
         self.system = system
         self._cache_size = cache_size
         self._x0_default = (np.zeros(system.n) if x0_default is None
@@ -277,9 +288,14 @@ class Observer:
             Phi, Gp, Gc, idx = self._matrices(dts)
             W_prev = np.vstack([np.asarray(self._w, dtype=float)[None] if start == 0
                                 else W[:1], W[start:-1]])
+            W_right = W[start:]
+            if self.zoh:  # the right end of each interval with the held input u_(k-1)
+                U_held = np.vstack([np.asarray(self._last[1], dtype=float)[None]
+                                    if start == 0 else U[:1], U[start:-1]])
+                W_right = self.injection(Y[start:], U_held, tau[start:])
             # affine part of every step at once, then the sequential recurrence
             h = (np.einsum('kij,kj->ki', Gp[idx], W_prev)
-                 + np.einsum('kij,kj->ki', Gc[idx], W[start:]))
+                 + np.einsum('kij,kj->ki', Gc[idx], W_right))
             x = np.asarray(self.x, dtype=float)
             for k in range(N - start):
                 x = Phi[idx[k]] @ x + h[k]
@@ -289,6 +305,12 @@ class Observer:
         self._w = W[-1]
         self._last = (Y[-1].copy(), U[-1].copy(), float(tau[-1]))
         return out
+
+    def _w_one(self, y, u, tau) -> list:
+        """Return w = B u + g(y, u) + G y + Z tau of one sample, in plain floats."""
+        gy = (0.0,) * self.system.n if self._g_zero else self.system.g_one(y, u)
+        z = list(u) + list(y) + [tau]
+        return [gi + sum(map(mul, row, z)) for gi, row in zip(gy, self._BG)]
 
     def step(self, t: float, y, u, tau: float = 0.0) -> np.ndarray:
         """Process one sample (arrays in, array out); see :meth:`step_one`."""
@@ -304,9 +326,7 @@ class Observer:
         to rounding, see test_observer).
         """
         s = self.system
-        gy = (0.0,) * s.n if self._g_zero else s.g_one(y, u)
-        z = list(u) + list(y) + [tau]
-        w = [gi + sum(map(mul, row, z)) for gi, row in zip(gy, self._BG)]
+        w = self._w_one(y, u, tau)
         if self.x is None:
             x = self.initial_state(np.asarray(y, dtype=float)).tolist()
         else:
@@ -321,7 +341,8 @@ class Observer:
                     self._steady = (dt_ns, P.reshape(-1, 3 * s.n), 1e9 / dt_ns, pw)
             _, R, inv_dt, pw = self._steady
             wp = self._w
-            v = list(self.x) + list(wp) + [(a - b) * inv_dt for a, b in zip(w, wp)]
+            wr = self._w_one(y, self._last[1], tau) if self.zoh else w
+            v = list(self.x) + list(wp) + [(a - b) * inv_dt for a, b in zip(wr, wp)]
             if pw is None:
                 x = [sum(map(mul, row, v)) for row in R]
             else:

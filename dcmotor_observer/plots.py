@@ -11,24 +11,24 @@ from typing import Dict, List, Optional
 import numpy as np
 
 
-def _pyplot():
+def pyplot():
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     return plt
 
 
-def _save(fig, path: str) -> str:
+def save(fig, path: str) -> str:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    _pyplot().close(fig)
+    pyplot().close(fig)
     return path
 
 
 def series_plot(path: str, t: np.ndarray, lines: Dict[str, np.ndarray], ylabel: str,
                 title: str, ref: Optional[float] = None, logy: bool = False) -> str:
     """Plot named lines over t [s] into one PNG; return its path."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for i, (name, y) in enumerate(lines.items()):
         ax.plot(t, y, label=name, lw=1.2 if i == 0 else 1.0, ls='-' if i == 0 else '--')
@@ -41,7 +41,7 @@ def series_plot(path: str, t: np.ndarray, lines: Dict[str, np.ndarray], ylabel: 
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(loc='best')
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def run_figures(out_dir: str, table: Dict[str, np.ndarray], state_names: List[str],
@@ -70,7 +70,7 @@ def run_figures(out_dir: str, table: Dict[str, np.ndarray], state_names: List[st
 
 def overview(path: str, table: Dict[str, np.ndarray], motor: str) -> str:
     """Velocity, its error and the error norm ratio in one figure."""
-    plt = _pyplot()
+    plt = pyplot()
     t = table['t']
     rows = 3 if 'error_norm_ratio' in table else 2
     fig, axes = plt.subplots(rows, 1, figsize=(7, 2.4 * rows), sharex=True)
@@ -88,4 +88,4 @@ def overview(path: str, table: Dict[str, np.ndarray], motor: str) -> str:
     axes[-1].set_xlabel('t [s]')
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    return _save(fig, path)
+    return save(fig, path)

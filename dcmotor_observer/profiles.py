@@ -2,8 +2,10 @@
 
 A :class:`Profile` is ``offset + amplitude * shape(t)`` with shape one of
 constant (0), step (0 before ``step_time``, 1 after), square (+1/-1 with
-period 1/frequency, starting +1 at ``step_time``; 0 before) and sine
-(sin(2 pi f (t - step_time)) after ``step_time``, 0 before).
+period 1/frequency, starting +1 at ``step_time``; 0 before), sine
+(sin(2 pi f (t - step_time)) after ``step_time``, 0 before) and smooth_square
+(tanh(3 sin(2 pi f (t - step_time))) / tanh(3) after ``step_time``: a back-and-forth
+motion with smooth reversals, what a servo's velocity reference often looks like).
 """
 
 from dataclasses import dataclass
@@ -12,7 +14,8 @@ from typing import List
 
 import numpy as np
 
-PROFILE_KINDS = ('constant', 'step', 'square', 'sine')
+from .errors import FieldError
+from .schema import PROFILE_KINDS
 
 
 @dataclass(frozen=True)
@@ -28,14 +31,15 @@ class Profile:
     def __post_init__(self):
         """Check the kind and the numbers."""
         if self.kind not in PROFILE_KINDS:
-            raise ValueError(f'profile: {self.kind!r} is not one of {", ".join(PROFILE_KINDS)}')
+            raise FieldError('Profile.profile', self.kind,
+                             f'is not one of {", ".join(PROFILE_KINDS)}')
         for name in ('offset', 'amplitude', 'frequency', 'step_time'):
             v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ValueError(f'profile.{name}: {v!r} must be a finite number')
-        if self.kind in ('square', 'sine') and self.frequency <= 0:
-            raise ValueError(f'profile.frequency: {self.frequency!r} must be > 0 for '
-                             f'a {self.kind} profile')
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise FieldError(f'Profile.{name}', v, 'must be a finite number')
+        if self.kind in ('square', 'sine', 'smooth_square') and self.frequency <= 0:
+            raise FieldError('Profile.frequency', self.frequency,
+                             f'must be > 0 for a {self.kind} profile')
 
     def __call__(self, t):
         """Return the value at time(s) t [s]."""
@@ -48,15 +52,19 @@ class Profile:
         elif self.kind == 'square':
             phase = np.floor(2.0 * self.frequency * (t - self.step_time))
             shape = np.where(after, np.where(phase % 2 == 0, 1.0, -1.0), 0.0)
-        else:
+        elif self.kind == 'sine':
             shape = np.where(after, np.sin(2 * np.pi * self.frequency * (t - self.step_time)),
                              0.0)
+        else:
+            phase = np.sin(2 * np.pi * self.frequency * (t - self.step_time))
+            shape = np.where(after, np.tanh(3.0 * phase) / math.tanh(3.0), 0.0)
         return self.offset + self.amplitude * shape
 
     def breakpoints(self, t0: float, t1: float) -> List[float]:
         """Return the times in (t0, t1) where the profile jumps."""
-        if self.kind in ('constant', 'sine') or self.amplitude == 0:
-            return [self.step_time] if self.kind == 'sine' and t0 < self.step_time < t1 else []
+        if self.kind in ('constant', 'sine', 'smooth_square') or self.amplitude == 0:
+            return [self.step_time] if self.kind in ('sine', 'smooth_square') and \
+                t0 < self.step_time < t1 else []
         if self.kind == 'step':
             return [self.step_time] if t0 < self.step_time < t1 else []
         half = 0.5 / self.frequency

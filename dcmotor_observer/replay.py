@@ -1,17 +1,19 @@
-"""Record a simulated run as a bag, and run the observer offline over any bag.
-
-``record CONFIG --duration S --out BAG`` simulates the motor and writes what the
-simulator node publishes (measured topics, truth) into a rosbag2 MCAP bag, with the
-parameter file in its custom_data.
+"""Run the observer offline over a bag: the live node's path, in blocks.
 
 ``replay BAG [--config C] --out DIR`` reads the measured topics of a bag (a folder or a
-lone .mcap), feeds them in log-time order through :class:`~dcmotor_observer.stream.
-SampleStream` -- the code the live node runs per message -- and estimates in batches of
-``CHUNK`` samples; it writes ``DIR/estimates`` (a bag with the topics the live node
-publishes), ``DIR/replay.csv``, ``DIR/replay.png`` (estimate against the truth when the
-bag has ``true_state``, else against finite differences of the position), and prints a
-summary. Memory stays bounded: samples, CSV rows and output messages are streamed; the
-plot keeps at most ``PLOT_POINTS`` points.
+lone .mcap), feeds them in log-time order through
+:class:`~dcmotor_observer.stream.SampleStream` (the live node's assembly of samples),
+estimates in blocks of :data:`BLOCK` samples with the estimator's vectorised path (equal
+to the live per-sample path), and writes ``DIR/estimates`` (a bag with the topics the
+live node publishes), ``DIR/replay.csv`` and ``DIR/replay.png``; the summary says which
+configuration it used, what was skipped, the certificate, the disturbance bound, the
+noise-predicted error, what the residual monitor found, and the RMSE against the truth
+when the bag has ``/true_state``.
+
+Pieces: :class:`BagSamples` (topics -> samples), :class:`EstimateWriter` (bag + CSV),
+:class:`ReplaySummary` (the numbers); :func:`read_samples` gives ``identify`` the same
+samples as arrays. Memory stays bounded: blocks in, blocks out; the plot keeps at most
+:data:`PLOT_POINTS` points.
 """
 
 import io
@@ -21,62 +23,51 @@ import shutil
 import sys
 import tempfile
 import time
-from typing import Dict, List, Optional
+from typing import Dict, Iterator, List, Optional, Tuple
 
 import numpy as np
 
 from .bag import BagReader, BagWriter, joint_state
-from .config import load_config
+from .config import Config, load_config
 from .paths import config_file
-from .simulation import run_plant
-from .stream import ESTIMATED_SIGNALS, HELD_SIGNALS, SampleStream
+from .record import CONFIG_KEY, FLOAT, JOINT
+from .report import disturbance_report, inconsistency, noise_report
+from .stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
-CHUNK = 20000
+BLOCK = 20000
 PLOT_POINTS = 20000
-JOINT = 'sensor_msgs/msg/JointState'
-FLOAT = 'std_msgs/msg/Float64'
-CONFIG_KEY = 'dcmotor_observer.params_file'
+DEFAULT_CONFIG = 'ctms_pm_motor.yaml'
 
 
-def record(config_path: str, duration: float, out: str, start_ns: Optional[int] = None,
-           node: str = 'simulator') -> dict:
-    """Simulate the configured motor and write the simulator's topics to bag ``out``."""
-    cfg = load_config(config_path, node)
-    dt = 1.0 / cfg['simulator.rate']
-    run = run_plant(cfg.plant(), cfg.plant_initial_state(), cfg.plant_inputs(),
-                    cfg.profile('simulator.load'), duration, dt, cfg.sensors())
-    start = time.time_ns() // 10 ** 9 * 10 ** 9 if start_ns is None else int(start_ns)
-    joint = cfg['io.joint_name']
-    with open(config_path, encoding='utf-8') as f:
-        custom = {CONFIG_KEY: f.read()}
-    inputs = cfg.plant().input_names
-    currents = [n for n in ('armature_current', 'field_current') if n in run.measured]
-    with BagWriter(out, custom) as w:
-        for k, tk in enumerate(run.t):
-            ns = start + int(round(tk * 1e9))
-            # the simulator node's order: held inputs, then the trigger, then the truth
-            for n in inputs + tuple(currents):
-                w.write('/' + n, FLOAT, {'data': float(run.measured[n][k])}, ns)
-            w.write('/joint_states', JOINT,
-                    joint_state(ns, joint, [float(run.measured['position'][k])]), ns)
-            w.write('/true_state', JOINT,
-                    joint_state(ns, joint, [float(run.true['position'][k])],
-                                [float(run.true['velocity'][k])],
-                                [float(run.true['load_torque'][k])]), ns)
-            for n in currents:
-                w.write('/true_' + n, FLOAT, {'data': float(run.true[n][k])}, ns)
-    return {'bag': out, 'samples': len(run.t), 'duration [s]': duration,
-            'topics': sorted(w._counts)}
+def config_for(reader: BagReader, config: Optional[str], node: str) -> Tuple[Config, str]:
+    """Return the configuration to run and where it came from (said in the summary).
+
+    The --config file; else the parameter file stored in the bag; else the shipped
+    default, with a warning that it is a guess.
+    """
+    if config is not None:
+        path = config_file(config)
+        return load_config(path, node), path
+    if CONFIG_KEY in reader.report.custom_data:
+        with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as f:
+            f.write(reader.report.custom_data[CONFIG_KEY])
+        try:
+            return load_config(f.name, node), 'the parameter file stored in the bag'
+        finally:
+            os.unlink(f.name)
+    path = config_file(DEFAULT_CONFIG)
+    return load_config(path, node), (f'{path} (the shipped default: the bag stores no parameter '
+                                     'file and no --config was given)')
 
 
-def _match_topics(reader: BagReader, needed: List[str], joint_topic: str) -> Dict[str, str]:
-    """Map each needed signal topic name to a bag topic (by its last name component)."""
-    types = reader.report.types
+def match_topics(types: Dict[str, str], stream: SampleStream,
+                 joint_topic: str = '/' + JOINT_TOPIC) -> Dict[str, str]:
+    """Map each bag topic the stream needs to its signal name (by its last name component)."""
     out = {}
-    for name in needed:
-        want = joint_topic.strip('/').split('/')[-1] if name == 'joint_states' else name
+    for name in stream.topics:
+        want = joint_topic.strip('/').split('/')[-1] if name == JOINT_TOPIC else name
         cands = [t for t in types if t.strip('/').split('/')[-1] == want]
-        if name == 'joint_states' and joint_topic in types:
+        if name == JOINT_TOPIC and joint_topic in types:
             cands = [joint_topic]
         if not cands:
             if name == 'load_torque':
@@ -86,11 +77,218 @@ def _match_topics(reader: BagReader, needed: List[str], joint_topic: str) -> Dic
         if len(cands) > 1:
             raise ValueError(f'bag: {len(cands)} topics end in {want!r} ({", ".join(cands)}); '
                              'pass --joint-topic or remap when recording')
-        expected = JOINT if name == 'joint_states' else FLOAT
+        expected = JOINT if name == JOINT_TOPIC else FLOAT
         if types[cands[0]] != expected:
             raise ValueError(f'bag: topic {cands[0]} is {types[cands[0]]}, expected {expected}')
         out[cands[0]] = name
     return out
+
+
+def _stamp(msg) -> int:
+    return int(msg.header.stamp.sec) * NS + int(msg.header.stamp.nanosec)
+
+
+class BagSamples:
+    """The samples of a bag, assembled by a SampleStream from its messages in log-time order.
+
+    ``blocks(size)`` yields lists of samples (dicts with 't', 'stamp_ns' and signals);
+    ``truth`` holds the bag's true velocity by stamp (pruned as blocks are consumed).
+    """
+
+    def __init__(self, reader: BagReader, stream: SampleStream, joint_topic: str,
+                 progress=None):
+        """Match the topics; the truth topic is /true_state when the bag has one."""
+        self.reader, self.stream, self.progress = reader, stream, progress
+        self.topic_map = match_topics(reader.report.types, stream, joint_topic)
+        self.truth_topic = next((t for t in reader.report.types if t.endswith('true_state')),
+                                None)
+        self.truth: Dict[int, float] = {}
+        self.messages = 0
+
+    def blocks(self, size: int = BLOCK) -> Iterator[List[dict]]:
+        """Yield blocks of assembled samples."""
+        topics = list(self.topic_map) + ([self.truth_topic] if self.truth_topic else [])
+        pending: List[dict] = []
+        stream = self.stream
+        for m in self.reader.messages(topics, progress=self.progress):
+            self.messages += 1
+            try:
+                msg = m.decode()
+            except Exception as e:  # a corrupt message: counted, never fatal
+                key = f'undecodable:{m.topic}'
+                stream.skips[key] += 1
+                if stream.skips[key] == 1:
+                    self.reader.report.warnings.append(f'{m.topic}: undecodable message ({e})')
+                continue
+            if m.topic == self.truth_topic:
+                if len(msg.velocity):
+                    self.truth[_stamp(msg)] = float(msg.velocity[0])
+                continue
+            name = self.topic_map[m.topic]
+            if name == JOINT_TOPIC:
+                sample = stream.joint_state(_stamp(msg), msg.name, msg.position, msg.effort,
+                                            m.log_time)
+            else:
+                sample = stream.scalar(name, msg.data, m.log_time)
+            if sample is not None:
+                pending.append(sample)
+                if len(pending) >= size:
+                    yield pending
+                    pending = []
+        if pending:
+            yield pending
+
+
+def _arrays(samples: List[dict]) -> Dict[str, np.ndarray]:
+    keys = [k for k in samples[0] if k != 'stamp_ns']
+    out = {k: np.array([s[k] for s in samples], dtype=float) for k in keys}
+    out['stamp_ns'] = np.array([s['stamp_ns'] for s in samples], dtype=np.int64)
+    return out
+
+
+def read_samples(bag: str, config: Optional[str] = None, node: str = 'observer',
+                 joint_topic: str = '/' + JOINT_TOPIC, observer_model: Optional[str] = None
+                 ) -> Tuple[Dict[str, np.ndarray], BagReader, Config, str]:
+    """Return a bag's samples as arrays (as the live node would assemble them), for identify.
+
+    ``observer_model`` overrides the configuration's observer.model, so that the topics
+    read are those that model needs (identify reads the voltage if the bag has it).
+    """
+    reader = BagReader(bag)
+    reader.topics()
+    cfg, used = config_for(reader, config, node)
+    if observer_model is not None and observer_model != cfg['observer.model']:
+        from .config import build
+        values = dict(cfg.values)
+        values.update({'observer.model': observer_model, 'observer.tuning': 'paper',
+                       'observer.gains': [], 'observer.gain_matrix': [],
+                       'observer.estimate_load': False, 'observer.certificate_norm':
+                       'spectral'})
+        cfg = build(values)
+    src = BagSamples(reader, SampleStream(cfg), joint_topic)
+    rows = [s for block in src.blocks(BLOCK) for s in block]
+    if not rows:
+        raise ValueError(f'bag: no usable sample in {bag} (read {src.messages} messages; '
+                         f'skipped: {dict(src.stream.counts) or "none"}; '
+                         f'{"; ".join(reader.report.warnings) or "no warnings"})')
+    return _arrays(rows), reader, cfg, used
+
+
+class EstimateWriter:
+    """The replay's outputs: an estimates bag with the live node's topics, and a CSV."""
+
+    COLUMNS = ('stamp_ns', 't', 'omega_hat', 'omega_true', 'omega_fd', 'position_hat')
+
+    def __init__(self, out: str, joint: str):
+        """Create DIR/estimates (replaced if it exists) and DIR/replay.csv."""
+        os.makedirs(out, exist_ok=True)
+        self.bag_path = os.path.join(out, 'estimates')
+        if os.path.exists(self.bag_path):
+            shutil.rmtree(self.bag_path)
+        self.csv_path = os.path.join(out, 'replay.csv')
+        self.joint = joint
+        self._bag = BagWriter(self.bag_path)
+        self._csv = open(self.csv_path, 'w', encoding='utf-8')
+        self._csv.write(','.join(self.COLUMNS) + '\n')
+
+    def write(self, stamps: np.ndarray, table: Dict[str, np.ndarray],
+              physical: Dict[str, np.ndarray]) -> None:
+        """Write one block: the estimates' messages and the CSV rows."""
+        w = self._bag
+        has_pos = 'position' in physical
+        has_load = 'load_torque' in physical
+        for j, ns in enumerate(stamps.tolist()):
+            w_hat = float(physical['velocity'][j])
+            w.write('/velocity', FLOAT, {'data': w_hat}, ns)
+            w.write('/estimate', JOINT, joint_state(
+                ns, self.joint, [float(physical['position'][j])] if has_pos else [], [w_hat],
+                [float(physical['load_torque'][j])] if has_load else []), ns)
+            for name in ESTIMATED_SIGNALS:
+                if name in physical:
+                    w.write(f'/estimate/{name}', FLOAT, {'data': float(physical[name][j])}, ns)
+        rows = np.column_stack([table[c] for c in self.COLUMNS[1:]])
+        buf = io.StringIO()
+        np.savetxt(buf, rows, fmt='%.10g', delimiter=',')
+        lines = buf.getvalue().splitlines()
+        self._csv.write(''.join(f'{ns},{line}\n' for ns, line in zip(stamps.tolist(), lines)))
+
+    def close(self) -> None:
+        """Finish the bag and the CSV."""
+        self._bag.close()
+        self._csv.close()
+
+    def __enter__(self):
+        """Return the writer."""
+        return self
+
+    def __exit__(self, *exc):
+        """Close (also on an exception, so what was written stays readable)."""
+        self.close()
+
+
+class ReplaySummary:
+    """The replay's numbers: estimates, errors against the truth and against differences."""
+
+    def __init__(self):
+        """Start empty."""
+        self.n = 0
+        self.sq = self.sq_fd = 0.0
+        self.n_truth = self.n_fd = 0
+        self.max_err = 0.0
+        self.prev: Optional[Tuple[float, float]] = None  # last (t, position) for differences
+        self.plot = {c: [] for c in EstimateWriter.COLUMNS}
+        self.every = 1
+
+    def table(self, batch, stamps: np.ndarray, positions: np.ndarray,
+              truth: Dict[int, float]) -> Dict[str, np.ndarray]:
+        """Return the block's CSV columns, and account for its errors."""
+        t = batch.t
+        w_hat = batch.physical['velocity']
+        w_true = np.array([truth.pop(ns, math.nan) for ns in stamps.tolist()])
+        fd = np.full(len(t), math.nan)
+        if len(t) and np.any(np.isfinite(positions)):
+            tp = np.concatenate([[self.prev[0] if self.prev else math.nan], t])
+            pp = np.concatenate([[self.prev[1] if self.prev else math.nan], positions])
+            with np.errstate(invalid='ignore', divide='ignore'):
+                fd = np.diff(pp) / np.diff(tp)
+            fd[~(np.diff(tp) > 0)] = math.nan
+            self.prev = (float(t[-1]), float(positions[-1]))
+        pos_hat = batch.physical.get('position', np.full(len(t), math.nan))
+        self.n += len(t)
+        e = w_hat - w_true
+        ok = np.isfinite(e)
+        self.sq += float(np.sum(e[ok] ** 2))
+        self.n_truth += int(ok.sum())
+        if ok.any():
+            self.max_err = max(self.max_err, float(np.max(np.abs(e[ok]))))
+        e_fd = w_hat - fd
+        ok = np.isfinite(e_fd)
+        self.sq_fd += float(np.sum(e_fd[ok] ** 2))
+        self.n_fd += int(ok.sum())
+        table = {'stamp_ns': stamps, 't': t, 'omega_hat': w_hat, 'omega_true': w_true,
+                 'omega_fd': fd, 'position_hat': pos_hat}
+        self._keep(table)
+        return table
+
+    def _keep(self, table: Dict[str, np.ndarray]) -> None:
+        """Keep every ``every``-th row for the plot; thin by 2 when it grows too long."""
+        first = (-len(self.plot['t'])) % self.every if self.plot['t'] else 0
+        for c in EstimateWriter.COLUMNS:
+            self.plot[c].extend(np.asarray(table[c])[first::self.every].tolist())
+        while len(self.plot['t']) >= PLOT_POINTS:
+            for c in EstimateWriter.COLUMNS:
+                self.plot[c] = self.plot[c][::2]
+            self.every *= 2
+
+    def errors(self) -> Dict[str, Optional[float]]:
+        """Return the error figures (None where there was nothing to compare with)."""
+        return {
+            'velocity_rmse_vs_truth [rad/s]': math.sqrt(self.sq / self.n_truth)
+            if self.n_truth else None,
+            'velocity_max_error_vs_truth [rad/s]': self.max_err if self.n_truth else None,
+            'rms_difference_vs_finite_difference [rad/s]':
+                math.sqrt(self.sq_fd / self.n_fd) if self.n_fd else None,
+        }
 
 
 class _Progress:
@@ -112,148 +310,67 @@ class _Progress:
 
 
 def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observer',
-           joint_topic: str = '/joint_states', plots: bool = True,
+           joint_topic: str = '/' + JOINT_TOPIC, plots: bool = True,
            progress: bool = True) -> dict:
     """Run the observer over a bag; write estimates (bag, CSV, plot); return the summary."""
     reader = BagReader(bag)
     reader.topics()
-    if config is None and CONFIG_KEY in reader.report.custom_data:
-        with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as f:
-            f.write(reader.report.custom_data[CONFIG_KEY])
-        try:
-            cfg = load_config(f.name, node)
-        finally:
-            os.unlink(f.name)
-        config_used = 'the parameter file stored in the bag'
-    else:
-        config_used = config_file(config or 'ctms_pm_motor.yaml')
-        cfg = load_config(config_used, node)
-    stream = SampleStream(cfg.design, cfg.limits, cfg['io.joint_name'])
-    needed = ['joint_states'] if stream.trigger == ('position',) else []
-    needed += [n for n in HELD_SIGNALS if n in cfg.design.model.signals or n == 'load_torque']
-    topic_map = _match_topics(reader, needed, joint_topic)
-    truth_topic = next((t for t in reader.report.types if t.endswith('true_state')), None)
-    topics = list(topic_map) + ([truth_topic] if truth_topic else [])
-    os.makedirs(out, exist_ok=True)
-    est_bag = os.path.join(out, 'estimates')
-    if os.path.exists(est_bag):
-        shutil.rmtree(est_bag)
-    writer = BagWriter(est_bag)
-    csv = open(os.path.join(out, 'replay.csv'), 'w', encoding='utf-8')
-    cols = ['stamp_ns', 't', 'omega_hat', 'omega_true', 'omega_fd', 'position_hat']
-    csv.write(','.join(cols) + '\n')
-    truth: Dict[int, float] = {}
-    stats = {'n': 0, 'sq': 0.0, 'n_truth': 0, 'max': 0.0, 'sq_fd': 0.0, 'n_fd': 0}
-    plot = {c: [] for c in cols}
-    every = [1]
-    prev_pos = [None, None]  # last (t, position) for finite differences
-    pending: List[dict] = []
-    joint = cfg['io.joint_name']
-
-    def flush():
-        if not pending:
-            return
-        batch = stream.process(pending)
-        stamps = np.array([s['stamp_ns'] for s in pending], dtype=np.int64)[batch.index]
-        positions = np.array([s.get('position', np.nan) for s in pending])[batch.index]
-        rows = io.StringIO()
-        for j, ns in enumerate(stamps.tolist()):
-            phys = {k: float(v[j]) for k, v in batch.physical.items()}
-            w_hat = phys['velocity']
-            w_true = truth.pop(ns, math.nan)
-            fd = math.nan
-            if not math.isnan(positions[j]):
-                if prev_pos[0] is not None and batch.t[j] > prev_pos[0]:
-                    fd = (positions[j] - prev_pos[1]) / (batch.t[j] - prev_pos[0])
-                prev_pos[0], prev_pos[1] = batch.t[j], positions[j]
-            writer.write('/velocity', FLOAT, {'data': w_hat}, ns)
-            writer.write('/estimate', JOINT, joint_state(
-                ns, joint, [phys['position']] if 'position' in phys else [], [w_hat],
-                [phys['load_torque']] if 'load_torque' in phys else []), ns)
-            for name in ESTIMATED_SIGNALS:
-                if name in phys:
-                    writer.write(f'/estimate/{name}', FLOAT, {'data': phys[name]}, ns)
-            stats['n'] += 1
-            if not math.isnan(w_true):
-                stats['sq'] += (w_hat - w_true) ** 2
-                stats['n_truth'] += 1
-                stats['max'] = max(stats['max'], abs(w_hat - w_true))
-            if not math.isnan(fd):
-                stats['sq_fd'] += (w_hat - fd) ** 2
-                stats['n_fd'] += 1
-            row = [ns, batch.t[j], w_hat, w_true, fd, phys.get('position', math.nan)]
-            rows.write(f'{ns},' + ','.join(f'{x:.10g}' for x in row[1:]) + '\n')
-            if stats['n'] % every[0] == 0:
-                for c, x in zip(cols, row):
-                    plot[c].append(x)
-                if len(plot['t']) >= PLOT_POINTS:  # keep memory bounded: thin by 2
-                    for c in cols:
-                        plot[c] = plot[c][::2]
-                    every[0] *= 2
-        csv.write(rows.getvalue())
-        pending.clear()
-        for ns in [k for k in truth if k < (stamps[-1] if len(stamps) else 0)]:
-            del truth[ns]  # truth without an estimate (a skipped sample)
-
+    cfg, used = config_for(reader, config, node)
+    stream = SampleStream(cfg)
+    source = BagSamples(reader, stream, joint_topic, _Progress(progress))
+    summary = ReplaySummary()
     t0 = time.perf_counter()
-    n_msgs = 0
-    for m in reader.messages(topics, progress=_Progress(progress)):
-        n_msgs += 1
-        try:
-            msg = m.decode()
-        except Exception as e:  # a corrupt message: counted, never fatal
-            stream.skips[f'undecodable:{m.topic}'] += 1
-            if stream.skips[f'undecodable:{m.topic}'] == 1:
-                reader.report.warnings.append(f'{m.topic}: undecodable message ({e})')
-            continue
-        if m.topic == truth_topic:
-            ns = msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
-            if len(msg.velocity):
-                truth[ns] = float(msg.velocity[0])
-            continue
-        name = topic_map[m.topic]
-        if name == 'joint_states':
-            ns = msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
-            sample = stream.joint_state(ns, msg.name, msg.position, m.log_time)
-        else:
-            sample = stream.scalar(name, msg.data, m.log_time)
-        if sample is not None:
-            pending.append(sample)
-            if len(pending) >= CHUNK:
-                flush()
-    flush()
-    writer.close()
-    csv.close()
+    with EstimateWriter(out, cfg['io.joint_name']) as writer:
+        for samples in source.blocks(BLOCK):
+            arrays = _arrays(samples)
+            batch = stream.estimator.process({k: v for k, v in arrays.items()
+                                              if k != 'stamp_ns'})
+            stamps = arrays['stamp_ns'][batch.index]
+            positions = arrays.get('position', np.full(len(samples), math.nan))[batch.index]
+            writer.write(stamps, summary.table(batch, stamps, positions, source.truth),
+                         batch.physical)
+            if len(stamps):  # truth without an estimate (a skipped sample) is dropped
+                last = int(stamps[-1])
+                for ns in [k for k in source.truth if k < last]:
+                    del source.truth[ns]
     elapsed = time.perf_counter() - t0
     rep = reader.report
-    if stats['n'] == 0:
-        raise ValueError(f'bag: no usable sample in {bag} (read {n_msgs} messages; skipped: '
-                         f'{dict(stream.counts) or "none"}; '
+    if summary.n == 0:
+        raise ValueError(f'bag: no usable sample in {bag} (read {source.messages} messages; '
+                         f'skipped: {dict(stream.counts) or "none"}; '
                          f'{"; ".join(rep.warnings) or "no warnings"})')
-    summary = {
-        'bag': bag, 'config': config_used, 'observer': cfg.design.model.name,
-        'messages_read': n_msgs, 'samples_estimated': stats['n'],
+    cert = cfg.design.certificate()
+    warnings = list(rep.warnings) + list(cfg.warnings)
+    est = stream.estimator
+    finding = inconsistency(est.monitor.state, est.monitor.s, cfg.design.estimate_load)
+    if finding:
+        warnings.append(finding)
+    if not cert.contracting:
+        warnings.append(f'the gains do not contract: {cert.reason}')
+    s = {
+        'bag': bag, 'config': used, 'observer': cfg.design.model.name,
+        'messages_read': source.messages, 'samples_estimated': summary.n,
         'skipped': dict(sorted(stream.counts.items())),
-        'events': dict(stream.estimator.events),
+        'events': dict(sorted(est.events.items())),
         'duration [s]': ((rep.end_ns or 0) - (rep.start_ns or 0)) / 1e9,
-        'velocity_rmse_vs_truth [rad/s]': math.sqrt(stats['sq'] / stats['n_truth'])
-        if stats['n_truth'] else None,
-        'velocity_max_error_vs_truth [rad/s]': stats['max'] if stats['n_truth'] else None,
-        'rms_difference_vs_finite_difference [rad/s]':
-            math.sqrt(stats['sq_fd'] / stats['n_fd']) if stats['n_fd'] else None,
-        'certificate': cfg.design.certificate().reason,
-        'warnings': rep.warnings, 'elapsed [s]': elapsed,
-        'samples_per_s': stats['n'] / elapsed if elapsed > 0 else None,
-        'estimates_bag': est_bag, 'csv': os.path.join(out, 'replay.csv'),
+        **summary.errors(),
+        'certificate': cert.reason,
+        **noise_report(cfg),
+        'monitor.max_residual_ratio': est.monitor.state.max_ratio,
+        'monitor.inconsistent_time [s]': est.monitor.state.inconsistent_time,
+        **disturbance_report(cfg, cert),
+        'warnings': warnings, 'elapsed [s]': elapsed,
+        'samples_per_s': summary.n / elapsed if elapsed > 0 else None,
+        'estimates_bag': writer.bag_path, 'csv': writer.csv_path,
     }
     if plots:
-        summary['plot'] = _plot(out, plot, cfg.motor.kind)
-    return summary
+        s['plot'] = _plot(out, summary.plot, cfg.motor.kind)
+    return s
 
 
 def _plot(out: str, plot: Dict[str, list], motor: str) -> str:
-    from .plots import _pyplot, _save
-    plt = _pyplot()
+    from .plots import pyplot, save
+    plt = pyplot()
     t = np.array(plot['t'])
     fig, axes = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     w_hat = np.array(plot['omega_hat'])
@@ -270,33 +387,4 @@ def _plot(out: str, plot: Dict[str, list], motor: str) -> str:
     axes[1].set_xlabel('t [s]')
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    return _save(fig, os.path.join(out, 'replay.png'))
-
-
-def _print(summary: dict) -> None:
-    width = max(len(k) for k in summary)
-    for k, v in summary.items():
-        if isinstance(v, float):
-            v = f'{v:.6g}'
-        elif isinstance(v, list):
-            v = '; '.join(v) if v else 'none'
-        print(f'{k:>{width}}: {v}')
-
-
-def replay_main(args) -> int:
-    """CLI verb ``replay``."""
-    import json
-    s = replay(args.bag, args.out, args.config, args.node, args.joint_topic,
-               plots=not args.no_plots, progress=not args.no_progress)
-    if args.json:
-        json.dump(s, sys.stdout, indent=2, default=str)
-        sys.stdout.write('\n')
-    else:
-        _print(s)
-    return 0
-
-
-def record_main(args) -> int:
-    """CLI verb ``record``."""
-    _print(record(config_file(args.config), args.duration, args.out, node=args.node))
-    return 0
+    return save(fig, os.path.join(out, 'replay.png'))

@@ -1,13 +1,23 @@
-"""Simulation: the true nonlinear plant, its sensors, and the observer on top.
+"""Simulation: the true plant with its drive and sensors, and the observer on top.
 
-:class:`PlantSimulator` integrates the plant (eq. (20) / (27) / (32)) with
-scipy's LSODA (stiff-safe), split at the input profiles' jumps, so the
-truth is accurate to the solver's tolerances whatever the sample period.
-:class:`SensorModel` turns the truth into what a drive measures: encoder
-quantisation of the position and Gaussian current noise. :func:`simulate`
-runs plant, sensors and :class:`~dcmotor_observer.estimator.Estimator`
-together and returns everything the paper's Figures 3-15 show.
-The simulator node steps the same :class:`PlantSimulator` in real time.
+:class:`PlantSimulator` advances the true motor (eq. (20) / (27) / (32)):
+
+* a smooth plant driven by voltage profiles is integrated by scipy's LSODA (stiff-safe),
+  split at the profiles' jumps, so the truth is accurate to the solver's tolerances;
+* anything else (Coulomb friction and stiction, a current or velocity drive, the live
+  simulator node) is stepped with fixed RK4 substeps, friction handled per substep: a
+  moving rotor feels the Coulomb torque of its direction and stops where its velocity
+  would change sign; a rotor at rest stays stuck while the driving torque is within the
+  breakaway torque (Karnopp's model).
+
+A :class:`Drive` is what feeds the motor: the voltage profiles (the paper's setting), a
+current-controlled drive (an ideal first-order current loop following a current
+reference; R, L and the voltage do not matter and are not published), or a velocity
+loop (PI on the encoder's finite difference, at the sample rate) around that current
+loop. :class:`SensorModel` turns the truth into what a drive measures: encoder
+quantisation, Gaussian current noise and rare outliers. :func:`simulate` runs plant,
+sensors and the :class:`~dcmotor_observer.estimator.Estimator` and returns everything
+the paper's Figures 3-15 show.
 """
 
 from dataclasses import dataclass, field
@@ -18,31 +28,47 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from .design import ObserverDesign
+from .errors import FieldError
 from .estimator import EstimateBatch, Estimator, Limits
 from .motors import Plant
 from .profiles import Profile
+from .schema import DRIVES
+
+MAX_SAMPLES = 50_000_000  # a simulation longer than this is refused (memory)
 
 
 @dataclass(frozen=True)
 class SensorModel:
-    """What the drive measures: encoder counts per revolution (0: ideal) and noise.
+    """What the drive measures: encoder counts per revolution (0: ideal) and current noise.
 
-    current_noise_std [A]: standard deviation of white noise on every current.
-    seed: of the noise generator (a run is reproducible).
+    current_noise_std [A]: white noise on every current; outlier_probability, outlier_std
+    [A]: a sample's current gets an extra N(0, outlier_std) with that probability;
+    typical_current [A]: the operating point for noise linearisations; seed: of the noise
+    generator (a run is reproducible).
     """
 
     encoder_counts_per_rev: int = 0
     current_noise_std: float = 0.0
     seed: int = 0
+    typical_current: float = 1.0
+    outlier_probability: float = 0.0
+    outlier_std: float = 0.0
 
     def __post_init__(self):
         """Check the values."""
-        if not isinstance(self.encoder_counts_per_rev, int) or self.encoder_counts_per_rev < 0:
-            raise ValueError(f'simulator.encoder_counts_per_rev: '
-                             f'{self.encoder_counts_per_rev!r} must be an integer >= 0')
-        if not math.isfinite(self.current_noise_std) or self.current_noise_std < 0:
-            raise ValueError(f'simulator.current_noise_std: {self.current_noise_std!r} '
-                             'must be >= 0')
+        n = self.encoder_counts_per_rev
+        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+            raise FieldError('SensorModel.encoder_counts_per_rev', n, 'must be an integer >= 0')
+        for name in ('current_noise_std', 'outlier_std'):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise FieldError(f'SensorModel.{name}', v, 'must be a finite number >= 0')
+        if not (isinstance(self.typical_current, (int, float)) and self.typical_current > 0
+                and math.isfinite(self.typical_current)):
+            raise FieldError('SensorModel.typical_current', self.typical_current, 'must be > 0')
+        if not 0.0 <= self.outlier_probability <= 1.0:
+            raise FieldError('SensorModel.outlier_probability', self.outlier_probability,
+                             'must be in [0, 1]')
 
     def quantum(self) -> float:
         """Return the encoder resolution [rad] (0 for an ideal encoder)."""
@@ -51,53 +77,129 @@ class SensorModel:
 
     def measure(self, true: Dict[str, np.ndarray], rng: np.random.Generator
                 ) -> Dict[str, np.ndarray]:
-        """Return measured signals: the position quantised, currents with noise."""
+        """Return measured signals: the position quantised, currents with noise and outliers."""
         out = {}
         q = self.quantum()
         for name, v in true.items():
             v = np.asarray(v, dtype=float)
             if name == 'position' and q > 0:
                 v = np.floor(v / q) * q
-            elif name.endswith('current') and self.current_noise_std > 0:
-                v = v + rng.normal(0.0, self.current_noise_std, size=v.shape)
+            elif name.endswith('current'):
+                if self.current_noise_std > 0:
+                    v = v + rng.normal(0.0, self.current_noise_std, size=v.shape)
+                if self.outlier_probability > 0 and self.outlier_std > 0:
+                    hit = rng.random(size=v.shape) < self.outlier_probability
+                    v = v + np.where(hit, rng.normal(0.0, self.outlier_std, size=v.shape), 0.0)
             out[name] = v
         return out
 
 
-class PlantSimulator:
-    """The true plant, advanced in time with its input and load profiles.
+@dataclass(frozen=True)
+class ModelNoise:
+    """What the observer does not measure, as random walks (for auto tuning, prediction).
 
-    inputs: one :class:`Profile` per plant input (voltages [V]); load: the load
-    torque profile [N*m]. ``command(name, value)`` overrides an input with a
-    constant (a voltage command received on a topic).
+    torque_rate [N*m/sqrt(s)]: the unmodelled torque; current_rate [A/sqrt(s)]: the drive
+    current (current_filtered).
+    """
+
+    torque_rate: float = 0.0
+    current_rate: float = 0.0
+
+    def __post_init__(self):
+        """Check the values."""
+        for name in ('torque_rate', 'current_rate'):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise FieldError(f'ModelNoise.{name}', v, 'must be a finite number >= 0')
+
+
+@dataclass(frozen=True)
+class Drive:
+    """What feeds the motor: 'voltage' profiles, or a 'current' or 'velocity' drive.
+
+    reference: the current reference [A] ('current') or velocity reference [rad/s]
+    ('velocity'); current_loop_time_constant [s]: the ideal current loop; the velocity
+    loop's PI crossover velocity_loop_bandwidth [rad/s] (integral corner a quarter of
+    it); max_current [A]: the current limit.
+    """
+
+    mode: str = 'voltage'
+    reference: Profile = field(default_factory=Profile)
+    current_loop_time_constant: float = 3e-4
+    velocity_loop_bandwidth: float = 190.0
+    max_current: float = 4.0
+
+    def __post_init__(self):
+        """Check the mode and the numbers."""
+        if self.mode not in DRIVES:
+            raise FieldError('Drive.mode', self.mode, f'is not one of {", ".join(DRIVES)}')
+        for name in ('current_loop_time_constant', 'velocity_loop_bandwidth', 'max_current'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise FieldError(f'Drive.{name}', v, 'must be > 0')
+
+
+class PlantSimulator:
+    """The true plant with its drive, advanced in time (see the module docstring).
+
+    inputs: one :class:`Profile` per plant input (voltages [V]); load: the load torque
+    profile [N*m]. ``command(name, value)`` overrides an input with a constant (a
+    voltage command received on a topic).
     """
 
     def __init__(self, plant: Plant, x0, inputs: Dict[str, Profile], load: Profile,
-                 t0: float = 0.0, rtol: float = 1e-9, atol: float = 1e-12):
+                 t0: float = 0.0, drive: Drive = Drive(), rtol: float = 1e-9,
+                 atol: float = 1e-12):
         """Start the plant at state x0 at time t0 [s]."""
-        missing = [n for n in plant.input_names if n not in inputs]
+        if drive.mode != 'voltage' and plant.params.kind != 'armature':
+            raise FieldError('Drive.mode', drive.mode,
+                             'needs motor.type armature (a series motor\'s torque does not '
+                             'change sign with its current; a field motor is field controlled)')
+        missing = [n for n in plant.input_names if n not in inputs] if drive.mode == 'voltage' \
+            else []
         if missing:
             raise ValueError(f'simulator: no profile for input(s) {", ".join(missing)}')
         self.plant = plant
         self.x = np.asarray(x0, dtype=float).copy()
-        if self.x.shape != (len(plant.state_names),):
+        if self.x.shape != (len(plant.state_names),) or not np.all(np.isfinite(self.x)):
             raise ValueError(f'simulator.initial state: {self.x.tolist()} needs '
-                             f'{len(plant.state_names)} values ({", ".join(plant.state_names)})')
+                             f'{len(plant.state_names)} finite values '
+                             f'({", ".join(plant.state_names)})')
         self.t = float(t0)
         self.inputs = dict(inputs)
         self.load = load
+        self.drive = drive
         self.commands: Dict[str, float] = {}
         self.rtol, self.atol = rtol, atol
+        w = self.x[plant.velocity_index]
+        self.stuck = plant.params.has_coulomb_friction and w == 0.0
+        self.current_reference = 0.0  # current and velocity drives
+        self._integral = 0.0  # the velocity loop's integrator [A]
+        self._last_measured: Optional[float] = None
+
+    def set_plant(self, plant: Plant) -> None:
+        """Change the motor's parameters mid-run (same kind), keeping the state."""
+        if plant.state_names != self.plant.state_names:
+            raise ValueError('simulator: a new plant must have the same states')
+        self.plant = plant
+
+    @property
+    def smooth(self) -> bool:
+        """Return whether LSODA integrates it (voltage drive, no Coulomb friction)."""
+        return self.drive.mode == 'voltage' and not self.plant.params.has_coulomb_friction
 
     def command(self, name: str, value: float) -> None:
         """Hold input ``name`` at ``value`` from now on (instead of its profile)."""
-        if name not in self.plant.input_names:
-            raise ValueError(f'command: {name!r} is not an input of this motor '
-                             f'({", ".join(self.plant.input_names)})')
+        if name not in self.plant.input_names or self.drive.mode != 'voltage':
+            raise ValueError(f'command: {name!r} is not a voltage input of this motor and '
+                             f'drive ({", ".join(self.plant.input_names)}, drive '
+                             f'{self.drive.mode})')
+        if not math.isfinite(value):
+            raise ValueError(f'command: {name} = {value!r} must be finite')
         self.commands[name] = float(value)
 
     def input_values(self, t) -> np.ndarray:
-        """Return the inputs at time(s) t as an N x r array."""
+        """Return the voltage inputs at time(s) t as an N x r array (voltage drive)."""
         t = np.atleast_1d(np.asarray(t, dtype=float))
         cols = [np.full(t.shape, self.commands[n]) if n in self.commands else self.inputs[n](t)
                 for n in self.plant.input_names]
@@ -110,41 +212,103 @@ class PlantSimulator:
                 pts.update(self.inputs[n].breakpoints(t0, t1))
         return sorted(pts)
 
-    def step_rk4(self, t1: float) -> np.ndarray:
-        """Advance to t1 with classical RK4 (cheap, for the real-time simulator node).
+    # ------------------------------------------------------------- the drive
+    def control(self, t: float, measured_position: Optional[float], dt: float) -> None:
+        """Update the drive's current reference at a sample (current or velocity drive).
 
-        Substeps keep h * rho <= 0.25, rho the spectral radius of the plant's
-        Jacobian at the current state (numerical), well inside RK4's stability
-        region for the stiff electrical modes.
+        The velocity loop differences the measured position (what a drive does) and
+        runs a PI with anti-windup at the sample rate.
+        """
+        d = self.drive
+        if d.mode == 'current':
+            self.current_reference = float(np.clip(d.reference(t), -d.max_current,
+                                                   d.max_current))
+        elif d.mode == 'velocity':
+            if measured_position is None or self._last_measured is None:
+                w_meas = 0.0
+            else:
+                w_meas = (measured_position - self._last_measured) / dt
+            self._last_measured = measured_position
+            p = self.plant.params
+            kp = d.velocity_loop_bandwidth * p.J / p.torque_constant
+            ki = kp * d.velocity_loop_bandwidth / 4.0
+            err = float(d.reference(t)) - w_meas
+            self._integral = float(np.clip(self._integral + ki * err * dt, -d.max_current,
+                                           d.max_current))
+            self.current_reference = float(np.clip(kp * err + self._integral,
+                                                    -d.max_current, d.max_current))
+
+    def _rhs(self, x: np.ndarray, t: float, MZ: float) -> np.ndarray:
+        """Return x' for the drive: voltages as inputs, or the current loop."""
+        if self.drive.mode == 'voltage':
+            u = np.array([self.commands[n] if n in self.commands else float(self.inputs[n](t))
+                          for n in self.plant.input_names])
+            return self.plant.rhs(x, u, MZ)
+        p = self.plant.params
+        theta, i, w = x
+        return np.array([w, (self.current_reference - i) / self.drive.current_loop_time_constant,
+                         (p.torque_constant * i - p.Bv * w - MZ) / p.J])
+
+    # ------------------------------------------------------------- stepping
+    def step(self, t1: float, max_substep: float = 5e-5) -> np.ndarray:
+        """Advance to t1 with RK4 substeps and Coulomb friction (see the module docstring).
+
+        Substeps are at most ``max_substep`` [s] and keep h * rho <= 0.25, rho the
+        spectral radius of the Jacobian of the smooth dynamics (numerical), well inside
+        RK4's stability region for the stiff electrical modes.
         """
         h_total = t1 - self.t
         if h_total <= 0:
             return self.x.copy()
-        rhs = self.plant.rhs
         x, t = self.x, self.t
-        u0, MZ0 = self.input_values(t)[0], float(self.load(t))
-        f0 = rhs(x, u0, MZ0)
+        MZ0 = float(self.load(t))
+        f0 = self._rhs(x, t, MZ0)
         eps = 1e-6 * (1.0 + np.abs(x))
-        J = np.column_stack([(rhs(x + e, u0, MZ0) - f0) / e[i]
-                             for i, e in enumerate(np.diag(eps))])
-        rho = float(np.max(np.abs(np.linalg.eigvals(J))))
-        n = max(1, int(math.ceil(h_total * rho / 0.25)))
+        Jac = np.column_stack([(self._rhs(x + e, t, MZ0) - f0) / e[i]
+                               for i, e in enumerate(np.diag(eps))])
+        rho = float(np.max(np.abs(np.linalg.eigvals(Jac))))
+        n = max(1, int(math.ceil(h_total * rho / 0.25)), int(math.ceil(h_total / max_substep)))
         h = h_total / n
-
-        def f(tt, xx):
-            return rhs(xx, self.input_values(tt)[0], float(self.load(tt)))
+        p = self.plant.params
+        iw = self.plant.velocity_index
+        friction = p.has_coulomb_friction
         for k in range(n):
             tk = t + k * h
-            k1 = f(tk, x)
-            k2 = f(tk + h / 2, x + h / 2 * k1)
-            k3 = f(tk + h / 2, x + h / 2 * k2)
-            k4 = f(tk + h, x + h * k3)
-            x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            MZ = float(self.load(tk))
+            if friction:
+                if self.stuck:
+                    x0 = x.copy()
+                    x0[iw] = 0.0
+                    drive = p.J * self._rhs(x0, tk, MZ)[iw]  # torque that would accelerate
+                    if abs(drive) <= p.breakaway(drive):
+                        # stays at rest: the friction balances the drive exactly
+                        x = self._rk4(x0, tk, h, MZ + drive)
+                        x[iw], x[0] = 0.0, x0[0]  # rotor at rest: only the currents move
+                        continue
+                    self.stuck = False
+                    direction = math.copysign(1.0, drive)
+                else:
+                    direction = math.copysign(1.0, x[iw])
+                x_new = self._rk4(x, tk, h, MZ + p.coulomb(direction))
+                if x_new[iw] * direction < 0:  # the friction stopped it within the substep
+                    x_new[iw] = 0.0
+                    self.stuck = True
+                x = x_new
+            else:
+                x = self._rk4(x, tk, h, MZ)
         self.x, self.t = x, float(t1)
         return x.copy()
 
+    def _rk4(self, x, t, h, MZ):
+        f = self._rhs
+        k1 = f(x, t, MZ)
+        k2 = f(x + h / 2 * k1, t + h / 2, MZ)
+        k3 = f(x + h / 2 * k2, t + h / 2, MZ)
+        k4 = f(x + h * k3, t + h, MZ)
+        return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
     def advance(self, times) -> np.ndarray:
-        """Integrate to each of the increasing times (> current t); return the states."""
+        """Integrate a smooth plant to each of the increasing times with LSODA."""
         times = np.atleast_1d(np.asarray(times, dtype=float))
         out = np.empty((len(times), len(self.x)))
         rhs = self.plant.rhs
@@ -176,10 +340,10 @@ class PlantSimulator:
 class SimulationResult:
     """A simulated run: truth, measurements, estimates and the error norm ratio.
 
-    t [s] sample times; true (plant signals: states and inputs), measured (what
-    the observer saw); estimate (the estimator's output); true_states (the
-    truth in observer coordinates at the accepted samples); error_norm_ratio
-    = ||T e(t)|| / ||T e(0)|| in the certificate's norm ||T e||.
+    t [s] sample times; true (plant signals: states and inputs), measured (what the
+    observer saw); estimate (the estimator's output); true_states (the truth in observer
+    coordinates at the accepted samples); error_norm_ratio = ||T e(t)|| / ||T e(0)|| in
+    the certificate's norm ||T e||.
     """
 
     t: np.ndarray
@@ -224,39 +388,97 @@ class PlantRun:
     measured: Dict[str, np.ndarray]
 
 
-def run_plant(plant: Plant, x0, inputs: Dict[str, Profile], load: Profile, duration: float,
-              dt: float, sensors: SensorModel = SensorModel()) -> PlantRun:
-    """Integrate the plant for ``duration`` [s], sampled every ``dt`` [s], and measure it.
+@dataclass(frozen=True)
+class Scenario:
+    """Everything a simulated run needs besides the observer: plant, drive, load, sensors.
+
+    x0: the plant's initial state; inputs: the voltage profiles by input name (voltage
+    drive); load: the load torque profile [N*m].
+    """
+
+    plant: Plant
+    x0: tuple
+    inputs: Dict[str, Profile]
+    load: Profile = field(default_factory=Profile)
+    sensors: SensorModel = field(default_factory=SensorModel)
+    drive: Drive = field(default_factory=Drive)
+
+
+def sample_times(duration: float, dt: float) -> np.ndarray:
+    """Return the sample times 0, dt, ..., duration, refusing absurd sizes."""
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+        raise ValueError(f'--duration: {duration!r} must be a finite number > 0 [s]')
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValueError(f'--dt: {dt!r} must be a finite number > 0 [s]')
+    n = duration / dt
+    if n > MAX_SAMPLES:
+        raise ValueError(f'--duration / --dt: {duration!r} s at {dt!r} s is {n:.3g} samples, '
+                         f'more than {MAX_SAMPLES:.0e} (about {n * 8 * 12 / 2 ** 30:.3g} GiB): '
+                         'shorten the run or lengthen dt')
+    if n < 1:
+        raise ValueError(f'--dt: {dt!r} s is longer than the run ({duration!r} s)')
+    return np.arange(0.0, duration + 0.5 * dt, dt)
+
+
+def run_plant(scenario: Scenario, duration: float, dt: float) -> PlantRun:
+    """Run the scenario for ``duration`` [s], sampled every ``dt`` [s], and measure it.
 
     ``measured`` holds what a drive publishes: the position (quantised), the currents
-    (with noise) and the applied voltages.
+    (with noise) and, with a voltage drive, the applied voltages.
     """
-    if not duration > 0 or not dt > 0:
-        raise ValueError(f'simulate: duration {duration!r} and dt {dt!r} must be > 0')
-    t = np.arange(0.0, duration + 0.5 * dt, dt)
-    sim = PlantSimulator(plant, x0, inputs, load, t0=0.0)
-    X = np.vstack([sim.x[None], sim.advance(t[1:])]) if len(t) > 1 else sim.x[None]
-    U = sim.input_values(t)
-    true = plant.signals(X, U)
-    true['load_torque'] = np.asarray(load(t), dtype=float) * np.ones(len(t))
-    rng = np.random.default_rng(sensors.seed)
-    names = ('position', 'armature_current', 'field_current') + plant.input_names
-    measured = sensors.measure({k: v for k, v in true.items() if k in names}, rng)
+    t = sample_times(duration, dt)
+    sc = scenario
+    sim = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, t0=0.0, drive=sc.drive)
+    rng = np.random.default_rng(sc.sensors.seed)
+    names = [n for n in ('position', 'armature_current', 'field_current')
+             if n in sc.plant.state_names]
+    if sim.smooth:
+        X = np.vstack([sim.x[None], sim.advance(t[1:])]) if len(t) > 1 else sim.x[None]
+        U = sim.input_values(t)
+        true = sc.plant.signals(X, U)
+        measured = sc.sensors.measure({k: true[k] for k in names}, rng)
+        measured.update({n: true[n] for n in sc.plant.input_names})
+    else:
+        X = np.empty((len(t), len(sim.x)))
+        meas = {n: np.empty(len(t)) for n in names}
+        U = np.empty((len(t), 1)) if sc.drive.mode != 'voltage' else None
+        for k, tk in enumerate(t):
+            x = sim.step(tk) if k else sim.x.copy()
+            X[k] = x
+            m = sc.sensors.measure({n: x[sc.plant.state_names.index(n)] for n in names}, rng)
+            for n in names:
+                meas[n][k] = m[n]
+            sim.control(tk, float(m['position']), dt)
+            if U is not None:
+                U[k, 0] = sim.current_reference
+        if U is None:
+            U = sim.input_values(t)
+        true = sc.plant.signals(X, U if sc.drive.mode == 'voltage' else
+                                np.empty((len(t), 0)))
+        if sc.drive.mode != 'voltage':
+            true['current_reference'] = U[:, 0]
+        measured = meas
+        if sc.drive.mode == 'voltage':
+            measured.update({n: true[n] for n in sc.plant.input_names})
+    true['load_torque'] = np.asarray(sc.load(t), dtype=float) * np.ones(len(t))
     return PlantRun(t, X, U, true, measured)
 
 
-def simulate(design: ObserverDesign, plant: Plant, x0, inputs: Dict[str, Profile],
-             load: Profile, duration: float, dt: float, sensors: SensorModel = SensorModel(),
+def simulate(design: ObserverDesign, scenario: Scenario, duration: float, dt: float,
              limits: Limits = Limits(), known_load: bool = False,
              transform: Optional[np.ndarray] = None) -> SimulationResult:
     """Simulate plant and observer for ``duration`` [s] sampled every ``dt`` [s].
 
-    The load torque reaches the observer only when ``known_load`` (a measured
-    load); otherwise it is unknown to it (and estimated if the design asks).
-    ``transform`` is the norm ||T e|| of the error ratio (default: the
-    design's certificate norm).
+    The load torque reaches the observer only when ``known_load`` (a measured load);
+    otherwise it is unknown to it (and estimated if the design asks). ``transform`` is
+    the norm ||T e|| of the error ratio (default: the design's certificate norm).
     """
-    run = run_plant(plant, x0, inputs, load, duration, dt, sensors)
+    run = run_plant(scenario, duration, dt)
+    missing = [s for s in design.model.signals if s not in run.measured]
+    if missing:
+        raise ValueError(f'simulate: the observer needs {", ".join(missing)}, which the '
+                         f'{scenario.drive.mode} drive does not publish (observer.model: '
+                         'current_fed or current_filtered need no voltage)')
     t, X, MZ = run.t, run.X, run.true['load_torque']
     measured = {k: v for k, v in run.measured.items() if k in design.model.signals}
     if known_load:

@@ -28,7 +28,8 @@ import numpy as np
 Injection = Callable[[Sequence, Sequence, object], Sequence]
 
 
-def _zero_injection(n: int) -> Injection:
+def zero_injection(n: int) -> Injection:
+    """Return g = 0 for a linear system of n states (e.g. eq. (21))."""
     zeros = (0.0,) * n
 
     def g(y, u, xp):
@@ -63,7 +64,7 @@ class OutputInjectionSystem:
         if A.shape != (n, n):
             raise ValueError(f'A: shape {A.shape} is not square')
         C = np.atleast_2d(np.asarray(self.C, dtype=float))
-        B = np.asarray(self.B, dtype=float).reshape(n, -1)
+        B = np.asarray(self.B, dtype=float).reshape(n, len(self.input_names))
         Z = np.asarray(self.Z, dtype=float).reshape(n, 1)
         if C.shape[1] != n:
             raise ValueError(f'C: shape {C.shape} does not fit n = {n} states')
@@ -97,8 +98,8 @@ class OutputInjectionSystem:
     def g(self, Y: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Return the injection for N samples: N x m outputs, N x r inputs -> N x n."""
         Y = np.asarray(Y, dtype=float)
-        U = np.asarray(U, dtype=float)
         N = Y.shape[0]
+        U = np.asarray(U, dtype=float).reshape(N, self.B.shape[1])
         cols = self.g_columns([Y[:, j] for j in range(Y.shape[1])],
                               [U[:, j] for j in range(U.shape[1])], np)
         out = np.empty((N, self.n))
@@ -160,7 +161,3 @@ class OutputInjectionSystem:
             output_names=self.output_names, input_names=self.input_names,
             state_units=units)
 
-
-def zero_injection(n: int) -> Injection:
-    """Return g = 0 for a linear system of n states (e.g. eq. (21))."""
-    return _zero_injection(n)

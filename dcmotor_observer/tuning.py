@@ -1,45 +1,51 @@
-"""Choosing the observer gains: the paper's choices, Example 3's closed form, a tuner.
+"""Choosing the observer gains: the paper's choices, Example 3's closed form, two tuners.
 
-* :func:`paper_design`: the paper's structure (26) / (31) / (41) with the
-  examples' free gains (Example 1: g11 = 1000, g22 = 0; Example 2:
-  g11 = g22 = 200; Example 3: the closed form of :func:`field_closed_form`).
-* :func:`auto_tune`: picks the free gains for a motor and a sample period.
+* :func:`paper_design`: the paper's structure (26) / (31) / (41) with the examples' free
+  gains (Example 1: g11 = 1000, g22 = 0; Example 2: g11 = g22 = 200; Example 3: the
+  closed form of :func:`~dcmotor_observer.motors.field_closed_form`).
+* :func:`auto_tune` (``observer.tuning: auto``): the least predicted velocity error for
+  the declared noise, certified. See below and docs/tuning.md.
+* :func:`max_rate_tune` (``observer.tuning: max_rate``): the fastest certified rate
+  within a bandwidth bound.
 
-What :func:`auto_tune` optimises, and why
------------------------------------------
-It maximises the *certified* rate -mu (the log norm of A - GC in the chosen
-norm, so a guaranteed ||e(t)|| <= peak * exp(-rate t) ||e(0)||, not just an
-eigenvalue) subject to a bandwidth bound: every eigenvalue of A - GC and
-every free gain of the paper's structure has magnitude at most
-``max_bandwidth`` [rad/s], by default pi / (10 dt), a decade below the
-Nyquist rate pi / dt of the sample period dt. The gain magnitude is the
-noise amplification: an observer of bandwidth wb passes encoder
-quantisation q [rad] to the velocity as roughly q * wb [rad/s] (a 4096
-count encoder at wb = 314 rad/s: about 0.5 rad/s), so the bound trades
-convergence speed for noise. Raise it for clean sensors.
+auto: noise-aware, certified
+----------------------------
+The declared sensors (encoder quantisation q^2/12, current noise) and model noise (the
+unmodelled torque and, for current_filtered, the drive current as random walks) give,
+for any gain G, the predicted steady-state error of the sampled observer
+(:func:`dcmotor_observer.noise.predict`). auto minimises the predicted velocity error
+variance over every entry of G, subject to the certificate: the error matrix A - GC
+must contract in the design's norm at a rate of at least ``min_rate`` [1/s] (and, in the
+lyapunov norm, with a peak bound <= max_peak). It starts from the Kalman-Bucy gain of
+the continuous model with a prescribed degree of stability (the Riccati equation of
+A + min_rate I, so that every eigenvalue of A - GC lies left of -min_rate), refines it
+on the exact discrete prediction (Nelder-Mead, deterministic), and checks the
+certificate; if the certificate falls short of min_rate, the degree of stability is
+raised and the search repeated. In effect a Kalman filter that keeps its certificate.
 
-Among gains reaching 99 % of the best rate it then takes the smallest ones
-(shrinking each gain towards zero while the rate stays), because a faster
-certificate bought with more gain is only more noise. In the spectral norm
-the rate is capped by the mechanical damping Bv / J (NOTES.md: (A - GC)_33 =
--Bv/J for every G), so the tuner returns the least gains that reach the
-cap. In the 'lyapunov' norm (needed for load estimation) the extra velocity
-and load gains are tuned too, for a faster rate at the price of the peak
-bound sqrt(cond(P)) <= max_peak.
-
-The search is scipy's differential evolution with a fixed seed: the result
-is deterministic for a given motor and settings.
+max_rate: fastest certificate within a bandwidth
+------------------------------------------------
+It maximises the certified rate -mu subject to every eigenvalue of A - GC and every free
+gain staying below ``max_bandwidth`` [rad/s] (default pi / (10 dt), a decade below
+Nyquist), then takes the smallest gains within 1 % of that rate. In the spectral norm
+the rate is capped by the mechanical damping Bv / J ((A - GC)_33 = -Bv/J for every G,
+docs/derivations.md), so it returns the least gains that reach the cap. The search is
+scipy's differential evolution with a fixed seed (deterministic).
 """
 
 from dataclasses import replace
 import math
 from typing import List, Optional, Tuple
+import warnings
 
 import numpy as np
-from scipy.optimize import differential_evolution
+from scipy.linalg import solve_continuous_are
+from scipy.optimize import differential_evolution, minimize
 
 from .design import ObserverDesign
+from .errors import FieldError
 from .motors import field_closed_form, ObserverModel
+from .noise import NoiseInputs, predict
 
 
 def paper_design(model: ObserverModel, **kwargs) -> ObserverDesign:
@@ -50,17 +56,184 @@ def paper_design(model: ObserverModel, **kwargs) -> ObserverDesign:
 def closed_form_gains(model: ObserverModel, lambda3: Optional[float] = None) -> Tuple[float, ...]:
     """Return Example 3's closed-form gains (field-controlled motor only)."""
     if model.name != 'field':
-        raise ValueError(
-            f'observer.tuning: closed_form is Example 3 (field-controlled motor); '
-            f'this motor is {model.params.kind!r} with model {model.name!r}')
+        raise FieldError('ObserverDesign.tuning', 'closed_form',
+                         f'is Example 3 (field-controlled motor); this motor is '
+                         f'{model.params.kind!r} with model {model.name!r}')
     return field_closed_form(model.params, lambda3)
 
 
 def default_bandwidth(dt: float) -> float:
     """Return pi / (10 dt) [rad/s]: a decade below the Nyquist rate of sample period dt [s]."""
     if not dt > 0:
-        raise ValueError(f'observer.sample_period: {dt!r} must be > 0')
+        raise FieldError('ObserverDesign.dt', dt, 'must be > 0')
     return math.pi / (10.0 * dt)
+
+
+# ------------------------------------------------------------------------- auto
+
+
+def _kalman_bucy(A: np.ndarray, C: np.ndarray, noise: NoiseInputs, dt: float,
+                 shift: float) -> np.ndarray:
+    """Return the Kalman-Bucy gain of x' = A x + w, y = C x + v with stability degree shift.
+
+    Discrete noise of variance s^2 per sample is white noise of intensity s^2 dt; the
+    current noise of inputs is process noise. Solved in units that balance the noise
+    (Riccati equations of badly scaled models fail otherwise).
+    """
+    n = A.shape[0]
+    R = np.diag(np.maximum(np.asarray(noise.output_std, dtype=float) ** 2 * dt, 1e-300))
+    E = noise.input_effect
+    Q = noise.process + E @ E.T * dt
+    # scale states so that the diagonal of the stationary error is of order one
+    d = np.sqrt(np.maximum(np.diag(Q), 0.0))
+    for i, c in enumerate(C.T):
+        if np.any(c):  # measured states: their noise level
+            d[i] = max(d[i], float(np.sqrt(np.max(np.diag(R)[c != 0]) / dt)))
+    scale = np.where(d > 0, d, max(float(np.max(d)) if np.any(d) else 1.0, 1e-300))
+    Dm = np.diag(1.0 / scale)
+    As = Dm @ A @ np.diag(scale) + shift * np.eye(n)
+    Cs = C @ np.diag(scale)
+    Qs = Dm @ Q @ Dm + 1e-12 * np.eye(n)
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        P = solve_continuous_are(As.T, Cs.T, Qs, R)
+    Gs = P @ Cs.T @ np.linalg.inv(R)
+    return np.diag(scale) @ Gs
+
+
+def _abscissa(M: np.ndarray) -> float:
+    return float(np.max(np.linalg.eigvals(M).real))
+
+
+def _refine(design: ObserverDesign, G0: np.ndarray, dt: float, noise: NoiseInputs,
+            min_rate: float, maxiter: int) -> np.ndarray:
+    """Minimise the predicted velocity variance near G0 under the certificate.
+
+    Candidates must keep every eigenvalue of A - GC between -pi/dt (Nyquist) and
+    -min_rate (cheap); a candidate that would be the best so far must also be certified
+    at rate >= min_rate (checked then, lazily, as it is expensive). Returns the best
+    certified gain found (G0 when G0 is the best).
+    """
+    system = design.system
+    velocity = design.model.velocity_index
+    n, m = G0.shape
+    # every entry moves on its own scale: the magnitude of its row and column in G0
+    scale = np.maximum(np.abs(G0), 1e-6 * np.max(np.abs(G0), axis=1, keepdims=True) +
+                       1e-12)
+    nyquist = math.pi / dt
+    best = {'value': math.inf, 'G': G0}
+
+    def gain(p):
+        return G0 + scale * p.reshape(n, m)
+
+    def objective(p):
+        G = gain(p)
+        eig = np.linalg.eigvals(system.error_matrix(G))
+        if np.max(eig.real) > -min_rate or np.max(np.abs(eig)) > nyquist:
+            return 1e300
+        pred = predict(system, G, dt, noise, velocity)
+        v = pred.state_std[velocity] ** 2 if pred.finite else math.inf
+        if not np.isfinite(v):
+            return 1e300
+        if v < best['value']:
+            if replace(design, gain_matrix=G, gains=()).rate() < min_rate:
+                return 1e299  # not certified: as bad as leaving the region
+            best['value'], best['G'] = v, G
+        return v
+
+    start = objective(np.zeros(n * m))
+    if not start < 1e299:
+        return G0
+    with np.errstate(all='ignore'), warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        minimize(objective, np.zeros(n * m), method='Nelder-Mead',
+                 options={'maxiter': maxiter, 'maxfev': maxiter, 'xatol': 1e-4,
+                          'fatol': 1e-9 * start, 'initial_simplex': _simplex(n * m)})
+    return best['G']
+
+
+def _simplex(k: int) -> np.ndarray:
+    """A deterministic start simplex: each gain scaled by 0.7 in turn."""
+    S = np.zeros((k + 1, k))
+    for i in range(k):
+        S[i + 1, i] = -0.3
+    return S
+
+
+def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: float,
+               maxiter: int) -> np.ndarray:
+    system = design.system
+    shift = float(min_rate)
+    nyquist = math.pi / dt
+    if min_rate >= 0.5 * nyquist:
+        raise FieldError('ObserverDesign.min_rate', min_rate,
+                         f'cannot be certified: it is beyond half the Nyquist rate pi/dt = '
+                         f'{nyquist:.4g} 1/s of the sample period {dt:g} s')
+    v = design.model.velocity_index
+    cap = -float(system.A[v, v])
+    if design.norm == 'spectral' and not np.any(system.C[:, v]) and min_rate >= cap:
+        raise FieldError('ObserverDesign.min_rate', min_rate,
+                         f'cannot be certified in the spectral norm: the velocity is not '
+                         f'measured, so (A - GC)_vv = -Bv/J = {-cap:.4g} 1/s for every G and '
+                         f'the rate is at most {cap:.4g} 1/s; use certificate_norm: lyapunov '
+                         'or a lower observer.min_rate')
+    last = None
+    for attempt in range(8):
+        try:
+            G0 = _kalman_bucy(system.A, system.C, noise, dt, shift)
+        except (np.linalg.LinAlgError, ValueError) as e:
+            if attempt:
+                break  # the degree of stability asked is past what the Riccati solver takes
+            raise FieldError('ObserverDesign.tuning', 'auto',
+                             f'found no Kalman-Bucy gain for this model and noise ({e})') from e
+        G = _refine(design, G0, dt, noise, min_rate, maxiter)
+        trial = replace(design, gain_matrix=G, gains=())
+        rate = trial.rate(candidates=48)
+        if rate >= min_rate:
+            return G
+        last = rate
+        shift = 2.0 * shift + 1.0
+    raise FieldError('ObserverDesign.min_rate', min_rate,
+                     f'cannot be certified: the best certified rate found was {last:.4g} 1/s '
+                     f'in the {design.norm} norm (max_peak {design.max_peak:g}); lower '
+                     'observer.min_rate, raise observer.max_peak or use certificate_norm: '
+                     'lyapunov')
+
+
+_CACHE: dict = {}
+
+
+def _hashable(noise: NoiseInputs) -> tuple:
+    return tuple(tuple(np.asarray(x, dtype=float).ravel().tolist()) if np.ndim(x) <= 1 else
+                 tuple(map(tuple, np.asarray(x, dtype=float).tolist())) for x in
+                 (noise.output_std, noise.output_jacobian, noise.input_effect, noise.process))
+
+
+def auto_tune(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: float = 1.0,
+              maxiter: int = 1500) -> ObserverDesign:
+    """Return ``design`` with the full gain matrix the module docstring describes.
+
+    The result is cached per design and noise (the search takes about a second).
+    """
+    if not dt > 0:
+        raise FieldError('ObserverDesign.dt', dt, 'must be > 0')
+    if design.estimate_load and design.norm != 'lyapunov':
+        raise FieldError('ObserverDesign.norm', design.norm,
+                         'cannot certify a load state (its diagonal entry of A - GC is 0): '
+                         'auto with observer.estimate_load needs certificate_norm: lyapunov')
+    base = replace(design, gain_matrix=None, velocity_gain=0.0, load_gain=0.0, dt=dt,
+                   gains=tuple(design.model.paper_gains))
+    key = (design.model.params, design.model.name, base.estimate_load, base.norm,
+           None if base.weights is None else tuple(base.weights), base.max_peak, float(dt),
+           float(min_rate), _hashable(noise), int(maxiter))
+    if key not in _CACHE:
+        if len(_CACHE) >= 32:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = _auto_gain(base, noise, dt, min_rate, maxiter)
+    return replace(base, gain_matrix=np.array(_CACHE[key]), gains=())
+
+
+# ------------------------------------------------------------------------- max_rate
 
 
 # The extra gains span many decades (velocity gain ~ bandwidth^2 [1/s^2], load gain
@@ -84,9 +257,9 @@ _PENALTY = 1e6
 def _score(design: ObserverDesign, bandwidth: float) -> float:
     """Return -(certified rate) when contracting; else a penalty that guides the search.
 
-    Over the bandwidth bound: 2 * _PENALTY + excess. Within it but not
-    contracting: _PENALTY + spectral abscissa, so the search still sees which
-    way the error dynamics become more stable.
+    Over the bandwidth bound: 2 * _PENALTY + excess. Within it but not contracting:
+    _PENALTY + spectral abscissa, so the search still sees which way the error dynamics
+    become more stable.
     """
     M = design.error_matrix
     eig = np.linalg.eigvals(M)
@@ -100,13 +273,13 @@ def _score(design: ObserverDesign, bandwidth: float) -> float:
     return _PENALTY + float(np.max(eig.real))
 
 
-def auto_tune(design: ObserverDesign, dt: float, max_bandwidth: Optional[float] = None,
-              maxiter: int = 60, seed: int = 0) -> ObserverDesign:
-    """Return ``design`` with free gains tuned as the module docstring explains.
+def max_rate_tune(design: ObserverDesign, dt: float, max_bandwidth: Optional[float] = None,
+                  maxiter: int = 60, seed: int = 0) -> ObserverDesign:
+    """Return ``design`` with free gains tuned for the fastest certified rate (see above).
 
-    dt [s]: the sample period; max_bandwidth [rad/s] defaults to pi / (10 dt).
-    Tuned: the structure's free gains; in the 'lyapunov' or 'weighted' norm
-    also ``velocity_gain``; with load estimation also ``load_gain``.
+    dt [s]: the sample period; max_bandwidth [rad/s] defaults to pi / (10 dt). Tuned: the
+    structure's free gains; in the 'lyapunov' or 'weighted' norm also ``velocity_gain``;
+    with load estimation also ``load_gain``.
     """
     bw = default_bandwidth(dt) if not max_bandwidth else float(max_bandwidth)
     k = len(design.model.free_gain_names)
@@ -120,7 +293,8 @@ def auto_tune(design: ObserverDesign, dt: float, max_bandwidth: Optional[float] 
         extra.append('load_gain')
         q = 2.0 + 3.0 * math.log10(bw)
         bounds.append((-q, q))
-    base = replace(design, gain_matrix=None, dt=dt)
+    base = replace(design, gain_matrix=None, dt=dt, velocity_gain=0.0, load_gain=0.0,
+                   gains=tuple(design.model.paper_gains))
 
     def objective(p):
         return _score(_unpack(base, p, extra), bw)
@@ -132,9 +306,8 @@ def auto_tune(design: ObserverDesign, dt: float, max_bandwidth: Optional[float] 
     best = np.array(res.x)
     best_score = objective(best)
     if best_score >= 0:
-        raise ValueError(
-            f'observer.tuning: auto found no contracting gains within the bandwidth bound '
-            f'{bw:.6g} rad/s (observer.max_bandwidth)')
+        raise FieldError('ObserverDesign.max_bandwidth', bw,
+                         'rad/s admits no contracting gains (tuning max_rate)')
     target = best_score * 0.99  # scores are negative rates: 99 % of the best rate
     # shrink each gain towards zero while the rate stays within 1 % of the best
     for i in range(len(best)):

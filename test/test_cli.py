@@ -1,7 +1,6 @@
 """The command line, run as a user runs it: python -m dcmotor_observer <verb>."""
 
 import json
-import os
 import subprocess
 import sys
 
@@ -11,44 +10,72 @@ import pytest
 from conftest import config_path, ROOT
 
 
-def _run(*args, check=True):
-    p = subprocess.run([sys.executable, '-m', 'dcmotor_observer', *args], cwd=ROOT,
-                       capture_output=True, text=True, timeout=300)
+def _run(*args, check=True, cwd=ROOT):
+    p = subprocess.run([sys.executable, '-m', 'dcmotor_observer', *args], cwd=cwd,
+                       capture_output=True, text=True, timeout=600)
     if check:
         assert p.returncode == 0, p.stderr
+    assert 'Traceback' not in p.stderr, p.stderr
     return p
 
 
 def test_tune_json_has_the_documented_keys():
     out = json.loads(_run('tune', config_path('ctms_pm_motor.yaml'), '--json').stdout)
     for key in ('motor', 'A', 'C', 'G', 'error_matrix', 'log_norm', 'gershgorin_bound',
-                'proposition2', 'eigenvalues', 'peak_factor', 'contracting'):
+                'proposition2', 'eigenvalues', 'peak_factor', 'contracting',
+                'predicted_velocity_noise_std [rad/s]', 'disturbance_bound',
+                'certified_velocity_error_bound [rad/s]', 'steady_velocity_error [rad/s]'):
         assert key in out
     A, G, C = (np.array(out[k]) for k in ('A', 'G', 'C'))
     assert np.allclose(np.array(out['error_matrix']), A - G @ C)
     assert out['contracting'] is True and out['motor'] == 'armature'
     assert out['log_norm'] == pytest.approx(-2.0)
+    # 1 % of K * 1 A = 1e-4 N*m; the steady error of a constant torque, under the bound
+    assert out['disturbance_torque [N*m]'] == pytest.approx(1e-4)
+    assert 0 < out['steady_velocity_error [rad/s]'] <= \
+        out['certified_velocity_error_bound [rad/s]']
 
 
-def test_tune_table_is_readable():
-    out = _run('tune', config_path('series_chiasson_mehta.yaml')).stdout
+def test_tune_table_is_readable_and_names_the_shipped_file():
+    out = _run('tune', 'series_chiasson_mehta').stdout
     assert 'verdict: contracting in the spectral norm' in out
     assert 'g22 > 0: holds' in out
+    assert 'disturbance bound:' in out and 'predicted velocity noise std:' in out
 
 
-def test_analyze_matrix6():
+def test_analyze_matrix6_does_not_contract_and_exits_1():
     m6 = '[[-1, 20, 0, 0], [0, -2, 20, 0], [0, 0, -3, 20], [0, 0, 0, -4]]'
-    out = json.loads(_run('analyze', '--matrix', m6, '--json').stdout)
+    p = _run('analyze', '--matrix', m6, '--json', check=False)
+    assert p.returncode == 1
+    out = json.loads(p.stdout)
     assert out['contracting'] is False
     assert out['peak_factor'] == pytest.approx(143.65, abs=0.05)
     assert sorted(e[0] for e in out['eigenvalues']) == pytest.approx([-4, -3, -2, -1])
 
 
-def test_analyze_bad_matrix_exits_2_with_the_reason():
-    p = _run('analyze', '--matrix', '[[1, 2], [3', check=False)
-    assert p.returncode == 2 and '--matrix' in p.stderr and 'not JSON' in p.stderr
-    p = _run('analyze', '--matrix', '[[1, 2, 3]]', check=False)
-    assert p.returncode == 2 and 'not a non-empty square matrix' in p.stderr
+@pytest.mark.parametrize('args,message', [
+    (['--matrix', '[[1, 2], [3'], 'not JSON'),
+    (['--matrix', '[[1, 2, 3]]'], 'row 1 has 3 entries'),
+    (['--matrix', '[[1, 2], [3]]'], 'row 2 has 1 entries; a square matrix of 2 rows'),
+    (['--matrix', '[[{"re": 1}, 0], [0, -1]]'], "entry (1, 1) = {'re': 1} must be a finite"),
+    (['--matrix', '[]'], 'non-empty list of rows'),
+    (['--matrix', '[[-1]]', '--dt', '0'], '--dt: 0.0 must be a finite number > 0'),
+    (['--matrix', '[[-1]]', '--dt', '-1'], '--dt: -1.0 must be'),
+    (['--matrix', '[[-1]]', '--max-peak', 'nan'], '--max-peak: nan must be'),
+    (['--matrix', '[[-1]]', '--max-peak', '0.5'], '--max-peak: 0.5 must be a finite number >= 1'),
+    (['--matrix', '[[-1, 0], [0, -1]]', '--norm', 'weighted', '--weights', '[0, 1]'],
+     "--weights: '[0, 1]' must be a list of 2 finite numbers > 0"),
+    (['--matrix', '[[-1, 0], [0, -1]]', '--norm', 'weighted'], '--weights: the weighted norm'),
+])
+def test_analyze_bad_input_exits_2_with_the_reason(args, message):
+    p = _run('analyze', *args, check=False)
+    assert p.returncode == 2 and message in p.stderr, p.stderr
+
+
+def test_analyze_a_bounded_marginal_matrix_has_a_finite_peak():
+    p = _run('analyze', '--matrix', '[[0, 0], [1, -1]]', '--json', check=False)
+    assert p.returncode == 1  # log norm > 0: no contraction, but bounded
+    assert json.loads(p.stdout)['peak_factor'] == pytest.approx(2 ** 0.5, rel=1e-6)
 
 
 def test_simulate_writes_csv_and_figures(tmp_path):
@@ -64,16 +91,42 @@ def test_simulate_writes_csv_and_figures(tmp_path):
     assert len(res['figures']) >= 5
 
 
+@pytest.mark.parametrize('args,message', [
+    (['--duration', '1e6'], 'more than'), (['--duration', '1', '--dt', '1e-12'], 'more than'),
+    (['--duration', '1', '--dt', '0'], '--dt: 0.0 must be'),
+    (['--duration', 'inf'], '--duration: inf must be'),
+    (['--duration', '1', '--dt', '1e300'], '--dt: 1e+300 s is longer than the run')])
+def test_simulate_refuses_absurd_lengths(tmp_path, args, message):
+    p = _run('simulate', config_path('ctms_pm_motor.yaml'), '--out', str(tmp_path), *args,
+             check=False)
+    assert p.returncode == 2 and message in p.stderr, p.stderr
+
+
 def test_bad_config_exits_2_naming_the_field(tmp_path):
     p = tmp_path / 'bad.yaml'
     p.write_text('/**:\n  ros__parameters:\n    motor:\n      armature_resistance: -3.0\n')
     r = _run('tune', str(p), check=False)
     assert r.returncode == 2
     assert 'motor.armature_resistance: -3.0 must be >= 0' in r.stderr
+    p.write_text('/**:\n  ros__parameters:\n    - 1\n')
+    r = _run('tune', str(p), check=False)
+    assert r.returncode == 2 and 'ros__parameters must map names to values' in r.stderr
 
 
-def test_console_script_entry_points_exist():
+def test_the_entry_points_are_the_verbs_a_user_runs():
+    """setup.py's console scripts name functions that run the verb of their name."""
+    import re
     import dcmotor_observer.cli as cli
-    for name in ('tune_main', 'analyze_main', 'simulate_main'):
-        assert callable(getattr(cli, name))
-    assert os.path.exists(os.path.join(ROOT, 'setup.py'))
+    text = open(f'{ROOT}/setup.py', encoding='utf-8').read()
+    verbs = dict(re.findall(r"'(\w+) = dcmotor_observer\.cli:(\w+)'", text))
+    assert set(verbs) == {'tune', 'analyze', 'simulate', 'replay', 'record', 'identify'}
+    for verb, func in verbs.items():
+        assert getattr(cli, func).__name__ == f'{verb}_main'
+        assert verb in cli.parser().format_help()
+
+
+def test_paths_resolve_from_the_callers_folder(tmp_path):
+    """A relative --out lands where the user runs the command, not in the repository."""
+    _run('simulate', config_path('ctms_pm_motor.yaml'), '--duration', '0.2', '--out', 'rel',
+         '--no-plots', cwd=tmp_path)
+    assert (tmp_path / 'rel' / 'simulation.csv').exists()

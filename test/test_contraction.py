@@ -162,3 +162,46 @@ def test_property_certificate_bounds_hold_in_their_norm(M, norm):
 @given(square())
 def test_property_abscissa_below_log_norm(M):
     assert spectral_abscissa(M) <= log_norm(M) + 1e-9
+
+
+def test_peak_factor_is_the_sup_for_bounded_marginal_semigroups():
+    """[[0,0],[1,-1]]: exp(Mt) = [[1, 0], [1 - e^-t, e^-t]], norm -> sqrt(2), never inf."""
+    peak, _ = peak_factor(np.array([[0.0, 0.0], [1.0, -1.0]]))
+    assert peak == pytest.approx(math.sqrt(2.0), rel=1e-6)
+    assert math.isinf(peak_factor(np.array([[0.0, 1.0], [0.0, 0.0]]))[0])  # a Jordan block
+
+
+@settings(max_examples=80, deadline=None)
+@given(arrays(np.float64, (3, 3), elements=st.floats(-5, 5)), st.floats(0.01, 2.0))
+def test_property_peak_factor_is_not_below_a_dense_sample(M, margin):
+    """The reported peak is the sup (within 1e-4), not a local maximum."""
+    from scipy.linalg import expm
+    M = M - (np.max(np.linalg.eigvals(M).real) + margin) * np.eye(3)
+    peak, t_peak = peak_factor(M)
+    alpha = -np.max(np.linalg.eigvals(M).real)
+    ts = np.linspace(0.0, 40.0 / alpha, 3000)
+    dense = np.max(np.linalg.norm(expm(ts[:, None, None] * M[None]), 2, axis=(1, 2)))
+    assert peak >= dense * (1 - 1e-4)
+    assert np.linalg.norm(expm(M * t_peak), 2) == pytest.approx(peak, rel=1e-9)
+
+
+def test_a_stiff_contraction_is_certified_at_its_slow_rate():
+    """diag(-1e13, -2): the tolerance scales with eps ||M||, not a fixed 1e-12 ||M||."""
+    cert = certify(np.diag([-1e13, -2.0]))
+    assert cert.contracting and cert.rate == pytest.approx(2.0)
+    assert 'contracting' in cert.reason and '>= 0' not in cert.reason
+
+
+def test_disturbance_bound_is_the_steady_error_and_bounds_every_input():
+    """e' = M e + b d: steady |c^T M^-1 b|; certified ||c T^-1|| ||T b|| / rate bounds it."""
+    from dcmotor_observer.contraction import disturbance_bound
+    from scipy.integrate import solve_ivp
+    M = np.array([[-1000.0, 1.0], [-1.0, -10.0]])
+    b, c = np.array([0.0, 1.0]), np.array([0.0, 1.0])
+    cert = certify(M)
+    bound = disturbance_bound(M, cert.transform, b, c, cert.rate)
+    assert bound.steady == pytest.approx(abs(c @ np.linalg.solve(M, b)))
+    d = lambda t: np.sign(np.sin(7 * t))  # noqa: E731, a disturbance of size 1
+    sol = solve_ivp(lambda t, e: M @ e + b * d(t), (0, 3), [0.0, 0.0], max_step=1e-3)
+    assert np.max(np.abs(c @ sol.y)) <= bound.certified + 1e-9
+    assert bound.certified >= bound.steady

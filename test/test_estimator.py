@@ -1,22 +1,29 @@
-"""Estimator: every sample used or skipped with a reason; never a non-finite estimate."""
+"""Estimator: the one per-sample definition, its vectorisation, the gate and the monitor."""
 
-from hypothesis import given, settings, strategies as st
+from dataclasses import replace
+
+from hypothesis import given, HealthCheck, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 import numpy as np
+import pytest
 
+from conftest import config_path
+from dcmotor_observer.config import load_config
 from dcmotor_observer.design import ObserverDesign
-from dcmotor_observer.estimator import Estimator, Limits, SampleAssembler
+from dcmotor_observer.estimator import Estimator, Limits, MonitorSettings
 from dcmotor_observer.motors import make_observer_model, MotorParameters
+from dcmotor_observer.stream import SampleAssembler
 
 CTMS = MotorParameters('armature', Rt=1.0, Lt=0.5, J=0.01, Bv=0.1, K=0.01)
 SERIES = MotorParameters('series', Rt=7.2, Lt=0.917, J=7.046e-4, Bv=0.004, Laf=0.1236)
 FIELD = MotorParameters('field', Rt=0.05, Lt=0.0015, Rw=100.0, Lw=1.0, Laf=0.6366, J=0.15,
                         Bv=0.004266)
+SERVO = MotorParameters('armature', Rt=1.2, Lt=1e-3, J=1e-4, Bv=6e-5, K=0.039)
 
 
-def _est(p=CTMS, **limits):
-    m = make_observer_model(p)
-    return Estimator(ObserverDesign(m, gains=m.paper_gains), Limits(**limits))
+def _est(p=CTMS, model='full', monitor=None, noise=0.0, **limits):
+    m = make_observer_model(p, model)
+    return Estimator(ObserverDesign(m, gains=m.paper_gains), Limits(**limits), monitor, noise)
 
 
 def _sig(n=10, dt=1e-3):
@@ -93,13 +100,60 @@ def test_counts_accumulate():
     s['position'][1] = np.nan
     e.process(s)
     e.process(s | {'t': s['t'] + 1.0})
-    assert e.counts['nonfinite:position'] == 2
+    assert e.counts.skipped['nonfinite:position'] == 2
     assert e.accepted == 18
 
 
+def test_a_missing_signal_is_a_counted_skip_in_both_paths():
+    """Issue: process() raised KeyError where process_one() skipped."""
+    s = _sig(3)
+    del s['armature_voltage']
+    r = _est().process(s)
+    assert [x for _, x in r.skipped] == ['missing:armature_voltage'] * 3
+    one = _est()
+    assert one.process_one({k: float(v[0]) for k, v in s.items()}) is None
+    assert one.last_skip == 'missing:armature_voltage'
+
+
+def test_an_overflowing_estimate_is_skipped_in_both_paths_never_published():
+    """Issue: series with 10 kV gave armature_current inf in the batch, a skip live."""
+    sig = {'t': np.array([0.0, 0.015625]), 'position': np.zeros(2),
+           'armature_current': np.full(2, 0.0625), 'armature_voltage': np.full(2, 1e4)}
+    batch, one = _est(SERIES), _est(SERIES)
+    r = batch.process(sig)
+    for v in r.physical.values():
+        assert np.all(np.isfinite(v))
+    ones = [one.process_one({k: float(v[i]) for k, v in sig.items()}) for i in range(2)]
+    assert [i for i, x in enumerate(ones) if x is not None] == list(r.index)
+    assert batch.counts.skipped == one.counts.skipped
+
+
+def test_after_a_nonfinite_state_the_batch_restarts_as_live_does():
+    """Issue: with max_abs_position 1e308, live kept 7 samples and batch 2."""
+    n = 9
+    sig = {'t': np.arange(n) * 1e-3, 'position': np.full(n, 1e307),
+           'armature_current': np.full(n, 0.5), 'armature_voltage': np.full(n, 6.0)}
+    batch, one = _est(max_abs_position=1e308), _est(max_abs_position=1e308)
+    r = batch.process(sig)
+    ones = [one.process_one({k: float(v[i]) for k, v in sig.items()}) for i in range(n)]
+    assert [i for i, x in enumerate(ones) if x is not None] == list(r.index)
+    assert batch.counts.skipped == one.counts.skipped
+    assert batch.events == one.events
+
+
+def test_an_overflowing_single_sample_estimate_is_skipped_and_restarted_not_raised():
+    # math.exp raises OverflowError where numpy gives inf: the live path must not raise
+    e = _est(SERIES)
+    s = {'t': 0.0, 'position': 0.0, 'armature_current': 1.0, 'armature_voltage': 1.0}
+    assert e.process_one(s) is not None
+    e.observer.x = [0.0, 5000.0, 0.0]  # ln|i| estimate far off: exp(...) overflows
+    assert e.process_one(dict(s, t=1e-3)) is None
+    assert e.counts.skipped['nonfinite_estimate'] == 1
+    assert e.process_one(dict(s, t=2e-3)) is not None and e.events['init'] == 2
+
+
 def test_assembler_holds_latest_and_reports_missing_or_stale():
-    a = SampleAssembler(('position', 'armature_current', 'armature_voltage'), ('position',),
-                        stale_timeout=0.5)
+    a = SampleAssembler(('armature_current', 'armature_voltage'), stale_timeout=0.5)
     sample, why = a.trigger(0.0, {'position': 1.0}, 0.0)
     assert sample is None and why == 'waiting_for:armature_current'
     a.hold('armature_current', 0.3, 0.0)
@@ -111,8 +165,32 @@ def test_assembler_holds_latest_and_reports_missing_or_stale():
     assert sample is None and why == 'stale:armature_current'
 
 
-floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True),
-                   st.floats(-10, 10))
+def test_a_design_change_applies_to_the_next_initialisation_too():
+    e = _est()
+    e.process(_sig())
+    e.configure(replace(e.design, initial_velocity=5.0), e.limits)
+    e.reset()
+    r = e.process(_sig() | {'t': np.arange(10) * 1e-3 + 1.0})
+    assert r.physical['velocity'][0] == 5.0
+
+
+def test_the_outlier_gate_replaces_a_spike_by_the_median_and_keeps_the_sample():
+    e = _est(SERVO, 'current_fed', noise=0.1, current_outlier_threshold=5.0)
+    n = 20
+    s = {'t': np.arange(n) * 1e-3, 'position': np.zeros(n),
+         'armature_current': np.full(n, 1.0)}
+    s['armature_current'][10] = 4.0
+    r = e.process(s)
+    assert list(r.index) == list(range(n)) and (10, 'current_outlier') in r.events
+    assert e.events['current_outlier'] == 1
+    # a real step passes once the window has seen it (4 samples of 7)
+    s['armature_current'][12:] = 3.0
+    r = _est(SERVO, 'current_fed', noise=0.1, current_outlier_threshold=5.0).process(s)
+    flagged = [k for k, ev in r.events if ev == 'current_outlier']
+    assert flagged == [10, 12, 13, 14]
+
+
+floats = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-10, 10))
 
 
 @settings(max_examples=120, deadline=None)
@@ -132,42 +210,107 @@ def test_property_fuzzed_samples_never_give_nonfinite_and_lose_nothing(p, n, dat
     assert sorted(list(r.index) + [k for k, _ in r.skipped]) == list(range(n))
 
 
-def test_a_design_change_applies_to_the_next_initialisation_too():
-    from dataclasses import replace
-    e = _est()
-    e.process(_sig())
-    e.set_design(replace(e.design, initial_velocity=5.0))
-    e.reset()
-    r = e.process(_sig() | {'t': np.arange(10) * 1e-3 + 1.0})
-    assert r.physical['velocity'][0] == 5.0
+values = st.one_of(st.floats(-10, 10), st.just(np.nan), st.just(1e9), st.just(0.0),
+                   st.floats(1e2, 1e4), st.floats(1e-4, 1e-2), st.just(1e307))
 
 
-@settings(max_examples=80, deadline=None)
-@given(st.sampled_from([CTMS, SERIES, FIELD]), st.integers(1, 25), st.data())
-def test_property_single_sample_path_equals_the_batch(p, n, data):
-    """process_one (the live node) and process (the replay): same skips, events, estimates."""
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.sampled_from([(CTMS, 'full'), (SERIES, 'full'), (FIELD, 'full'),
+                        (SERVO, 'current_fed'), (SERVO, 'current_filtered')]),
+       st.integers(1, 30), st.booleans(), st.data())
+def test_property_the_batch_equals_the_single_sample_definition(pm, n, gate, data):
+    """process_one (the live node) and process (the replay): same skips, events, estimates.
+
+    The fuzzing reaches overflows (large voltages, tiny series currents, positions near
+    the float limit), gaps, loops, duplicates, and current outliers with the gate on.
+    """
+    p, model = pm
     t = np.cumsum(data.draw(arrays(np.float64, n, elements=st.one_of(
         st.floats(-2e-3, 2e-2), st.just(0.0), st.just(0.7), st.just(-1.5)))))
-    batch_e, one_e = _est(p), _est(p)
+    lim = {'max_abs_position': 1e308, 'max_abs_voltage': 1e6,
+           'current_outlier_threshold': 3.0 if gate else 0.0}
+    batch_e, one_e = _est(p, model, noise=0.5, **lim), _est(p, model, noise=0.5, **lim)
     sig = {'t': t}
     for name in batch_e.required:
-        sig[name] = data.draw(arrays(np.float64, n, elements=st.one_of(
-            st.floats(-10, 10), st.just(np.nan), st.just(1e9), st.just(0.0))))
+        sig[name] = data.draw(arrays(np.float64, n, elements=values))
     r = batch_e.process(sig)
     ones = [one_e.process_one({k: float(v[i]) for k, v in sig.items()}) for i in range(n)]
     assert [i for i, x in enumerate(ones) if x is not None] == list(r.index)
-    assert batch_e.counts == one_e.counts and batch_e.events == one_e.events
+    assert batch_e.counts.skipped == one_e.counts.skipped
+    assert batch_e.events == one_e.events
     for j, i in enumerate(r.index):
         for k, v in r.physical.items():
             assert np.isclose(ones[i][k], v[j], rtol=1e-9, atol=1e-9), (k, i)
 
 
-def test_an_overflowing_single_sample_estimate_is_skipped_and_restarted_not_raised():
-    # math.exp raises OverflowError where numpy gives inf: the live path must not raise
-    e = _est(SERIES)
-    s = {'t': 0.0, 'position': 0.0, 'armature_current': 1.0, 'armature_voltage': 1.0}
-    assert e.process_one(s) is not None
-    e.observer.x = [0.0, 5000.0, 0.0]  # ln|i| estimate far off: exp(...) overflows
-    assert e.process_one(dict(s, t=1e-3)) is None
-    assert e.counts['nonfinite_estimate'] == 1
-    assert e.process_one(dict(s, t=2e-3)) is not None and e.events['init'] == 2
+def _monitor(sigma=(1e-3,), ratio=3.0, **kw):
+    return MonitorSettings(residual_std=sigma, output_names=('position',)[:len(sigma)],
+                           window=0.05, ratio=ratio, min_duration=0.02, sample_period=1e-3,
+                           settle=0.01, **kw)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(50, 400), st.integers(1, 6), st.floats(0.0, 20.0), st.data())
+def test_property_the_batch_monitor_equals_the_per_sample_monitor(n, chunks, level, data):
+    """Residuals of random size, cut into random blocks: the same episodes, times, ratios."""
+    from dcmotor_observer.estimator import ResidualMonitor
+    rng = np.random.default_rng(data.draw(st.integers(0, 2 ** 31)))
+    t = np.arange(n) * 1e-3
+    r = rng.normal(0, 1e-3, size=n) * (1 + level * (np.sin(t * 40) > 0.3))
+    a, b = ResidualMonitor(_monitor()), ResidualMonitor(_monitor())
+    a.new_estimate(0.0)
+    b.new_estimate(0.0)
+    for k in range(n):
+        a.update_one(float(t[k]), [float(r[k])])
+    cuts = sorted(set(data.draw(st.lists(st.integers(1, n - 1), max_size=chunks)))) + [n]
+    start = 0
+    for c in cuts:
+        b.update_block(t[start:c], r[start:c, None])
+        start = c
+    for x, y in ((a.state, b.state), (a.period, b.period)):
+        assert x.episodes == y.episodes
+        assert x.inconsistent_time == pytest.approx(y.inconsistent_time, abs=1e-9)
+        assert x.max_ratio == pytest.approx(y.max_ratio, rel=1e-9)
+        assert x.first_time == y.first_time
+
+
+@pytest.mark.parametrize('observer,far_off', [
+    ({'observer.model': 'current_fed', 'observer.tuning': 'paper',
+      'observer.estimate_load': False, 'observer.certificate_norm': 'spectral'}, True),
+    ({'observer.model': 'current_fed', 'observer.tuning': 'auto',
+      'observer.estimate_load': False}, False),
+    ({}, False)])  # the shipped design: current_filtered, load state, auto
+def test_the_monitor_is_quiet_on_a_nominal_run_and_warns_on_unmodelled_friction(observer,
+                                                                                 far_off):
+    """The servo without friction (within the noise model): no episode. With Coulomb
+    friction the observer does not know: whenever the error is over 10 x the
+    noise-predicted one, the monitor must have found an inconsistency."""
+    from dcmotor_observer.config import build
+    from dcmotor_observer.motors import make_plant
+    from dcmotor_observer.profiles import Profile
+    from dcmotor_observer.simulation import run_plant
+    cfg = load_config(config_path('small_servo.yaml'))
+    values = dict(cfg.values, **observer)
+    if observer.get('observer.estimate_load') is False:
+        values['model_noise.torque_rate'] = 0.0
+    design = build(values)
+    for friction in (0.0, 0.035):
+        motor = replace(cfg.motor, Fc_pos=friction, Fc_neg=0.8 * friction, Fs=friction)
+        sc = replace(cfg.scenario(), plant=make_plant(motor), load=Profile())
+        run = run_plant(sc, 6.0, 1e-3)
+        est = Estimator(design.design, design.limits, design.monitor,
+                        design.sensors.current_noise_std)
+        sig = {k: v for k, v in run.measured.items() if k in design.design.model.signals}
+        b = est.process({'t': run.t, **sig})
+        err = b.physical['velocity'] - run.true['velocity'][b.index]
+        rmse = float(np.sqrt(np.mean(err[run.t[b.index] > 1.0] ** 2)))
+        ratio = rmse / design.prediction.velocity_std
+        if friction == 0.0:
+            assert est.monitor.state.episodes == 0, (ratio, est.monitor.state)
+            assert ratio < 10
+        elif ratio > 10:
+            assert est.monitor.state.episodes >= 1, (ratio, est.monitor.state)
+        if friction and far_off:  # the paper's current-fed gains: the issue's case
+            assert ratio > 10
+        print(observer.get('observer.model', 'shipped'), friction, f'error / predicted = '
+              f'{ratio:.3g}', f'episodes {est.monitor.state.episodes}')

@@ -68,7 +68,8 @@ def _continuous_observer_reference(design, t_end, dt):
     U = np.array([u(tt) for tt in t])
     sig = plant.signals(X, U)
     Y, Uo, tau = m.measurements(sig)
-    obs = design.make_observer()
+    # the inputs here are continuous signals: the first-order hold is the right model
+    obs = Observer(sysm, G, x0_default=design.x0_default(), input_hold='foh')
     disc = obs.run(t, Y, Uo, tau)
     return disc, ref.y.T
 
@@ -127,7 +128,8 @@ def _linear_plant_error(dt):
     for k in range(1, len(t)):
         X.append(Phi[0] @ X[-1] + Gp[0] @ (s.B @ U[k - 1]) + Gc[0] @ (s.B @ U[k]))
     X = np.array(X)
-    e = X - design.make_observer().run(t, X[:, :2], U)
+    obs = Observer(s, design.G, x0_default=design.x0_default(), input_hold='foh')
+    e = X - obs.run(t, X[:, :2], U)
     PhiM = expm(design.error_matrix * dt)
     return e, e[1:] - e[:-1] @ PhiM.T
 
@@ -191,3 +193,29 @@ def test_step_one_with_jittered_stamps_equals_the_batch():
     o = design.make_observer()
     one = np.array([o.step_one(float(t[k]), Y[k].tolist(), U[k].tolist()) for k in range(len(t))])
     assert np.allclose(batch, one, rtol=1e-12, atol=1e-12)
+
+
+def test_zero_order_hold_is_exact_for_inputs_held_between_samples():
+    """A digital drive holds its voltage: with input_hold zoh the noise-free error is
+    Phi e plus the O(dt^3) residual of interpolating y, where foh, which ramps the held
+    input between samples, leaves an O(dt^2) residual at every switch."""
+    m = make_observer_model(CTMS)
+    design = ObserverDesign(m, gains=m.paper_gains)
+    s = design.system
+    dt = 1e-3
+    t = np.arange(0, 0.3, dt)
+    U = np.where((t // 0.05) % 2 == 0, 12.0, -12.0)[:, None]  # a square wave, held
+    Phi, Gp, Gc = foh_matrices(s.A, np.array([dt]))
+    X = [np.array([0.1, 0.2, 3.0])]
+    for k in range(1, len(t)):  # the true plant: u_(k-1) held over [t_(k-1), t_k]
+        X.append(Phi[0] @ X[-1] + (Gp[0] + Gc[0]) @ (s.B @ U[k - 1]))
+    X = np.array(X)
+    PhiM = expm(design.error_matrix * dt)
+    res = {}
+    for hold in ('zoh', 'foh'):
+        obs = Observer(s, design.G, x0_default=design.x0_default(), input_hold=hold)
+        e = X - obs.run(t, X[:, :2], U)
+        res[hold] = np.max(np.abs(e[1:] - e[:-1] @ PhiM.T))
+    assert res['zoh'] < res['foh'] / 100
+    assert make_observer_model(CTMS).input_hold == 'zoh'
+    assert make_observer_model(CTMS, 'current_fed').input_hold == 'foh'

@@ -1,24 +1,31 @@
-"""Tuning: the automatic tuner against the closed-form optimum, and in the P-norm."""
+"""Tuning: max_rate against the closed-form optimum, auto (noise-aware) against the KF."""
 
 from dataclasses import replace
+import math
 
 import numpy as np
 import pytest
+from scipy.linalg import solve_discrete_are
 
+from conftest import config_path
+from dcmotor_observer.config import build, load_config
 from dcmotor_observer.motors import make_observer_model, MotorParameters
+from dcmotor_observer.noise import inputs_for, predict, process_discretised
+from dcmotor_observer.simulation import ModelNoise, SensorModel
 from dcmotor_observer.tuning import auto_tune, closed_form_gains, default_bandwidth, \
-    paper_design
+    max_rate_tune, paper_design
 
 CTMS = MotorParameters('armature', Rt=1.0, Lt=0.5, J=0.01, Bv=0.1, K=0.01)
 FIELD = MotorParameters('field', Rt=0.05, Lt=0.0015, Rw=100.0, Lw=1.0, Laf=0.6366, J=0.15,
                         Bv=0.004266)
+SERVO = MotorParameters('armature', Rt=1.2, Lt=1e-3, J=1e-4, Bv=6e-5, K=0.039)
 
 
-def test_spectral_auto_tune_finds_the_least_gains_reaching_the_cap():
+def test_spectral_max_rate_finds_the_least_gains_reaching_the_cap():
     """With (26), mu2 = max(-g11, a - g22, d): the best rate is -d, reached at g11 = -d,
     g22 = a - d; the tuner must find that within its 1 % tolerance."""
     d0 = paper_design(make_observer_model(CTMS))
-    d = auto_tune(d0, dt=1e-3)
+    d = max_rate_tune(d0, dt=1e-3)
     k = CTMS.paper_coefficients()
     cap = -k['d']
     assert d.rate() == pytest.approx(cap, rel=0.011)
@@ -28,20 +35,19 @@ def test_spectral_auto_tune_finds_the_least_gains_reaching_the_cap():
     assert d.certificate().contracting
 
 
-def test_lyapunov_auto_tune_beats_the_spectral_cap_within_its_peak_bound():
+def test_lyapunov_max_rate_beats_the_spectral_cap_within_its_peak_bound():
     d0 = paper_design(make_observer_model(CTMS), norm='lyapunov', max_peak=10.0)
-    d = auto_tune(d0, dt=1e-3)
+    d = max_rate_tune(d0, dt=1e-3)
     cert = d.certificate()
     assert cert.contracting
     assert cert.rate > 5 * -CTMS.paper_coefficients()['d']
     assert cert.peak_bound_weighted <= 10.0 + 1e-9
-    # the bandwidth bound holds
     assert max(abs(complex(*e)) for e in cert.eigenvalues) <= default_bandwidth(1e-3) + 1e-6
 
 
 def test_load_estimation_is_certified_in_the_lyapunov_norm_only():
     m = make_observer_model(CTMS)
-    d = auto_tune(paper_design(m, norm='lyapunov', estimate_load=True), dt=1e-3)
+    d = max_rate_tune(paper_design(m, norm='lyapunov', estimate_load=True), dt=1e-3)
     assert d.certificate().contracting and d.load_gain < 0
     spectral = replace(d, norm='spectral').certificate()
     assert not spectral.contracting
@@ -50,12 +56,79 @@ def test_load_estimation_is_certified_in_the_lyapunov_norm_only():
 
 def test_closed_form_only_for_the_field_motor():
     assert len(closed_form_gains(make_observer_model(FIELD))) == 2
-    with pytest.raises(ValueError, match='closed_form is Example 3'):
+    with pytest.raises(ValueError, match="'closed_form' is Example 3"):
         closed_form_gains(make_observer_model(CTMS))
 
 
 def test_impossible_bandwidth_is_reported():
     m = make_observer_model(CTMS)
-    with pytest.raises(ValueError, match='no contracting gains within the bandwidth'):
-        auto_tune(paper_design(m), dt=1e-3, max_bandwidth=0.5)
+    with pytest.raises(ValueError, match='admits no contracting gains'):
+        max_rate_tune(paper_design(m), dt=1e-3, max_bandwidth=0.5)
     assert np.isfinite(default_bandwidth(1e-3))
+
+
+def _servo_design():
+    m = make_observer_model(SERVO, 'current_filtered')
+    d = paper_design(m, norm='lyapunov', estimate_load=True)
+    sensors = SensorModel(10000, 0.45)
+    noise = ModelNoise(torque_rate=0.02, current_rate=0.5)
+    return d, inputs_for(d, sensors, noise)
+
+
+def test_auto_is_certified_at_the_minimum_rate_and_beats_every_scaled_gain():
+    d0, noise = _servo_design()
+    d = auto_tune(d0, noise, 1e-3, min_rate=1.0)
+    cert = d.certificate()
+    assert cert.contracting and cert.rate >= 1.0
+    assert cert.peak_bound_weighted <= 10.0 + 1e-9
+    best = predict(d.system, d.G, 1e-3, noise, 1).velocity_std
+    for scale in (0.5, 0.8, 1.25, 2.0):
+        other = predict(d.system, d.G * scale, 1e-3, noise, 1).velocity_std
+        assert best <= other * (1 + 1e-9)
+
+
+def test_auto_comes_close_to_the_discrete_kalman_filter_of_the_same_noise():
+    """The sampled continuous observer cannot be better than the discrete KF of the same
+    model and noise; auto must come within 10 % of it."""
+    d0, noise = _servo_design()
+    d = auto_tune(d0, noise, 1e-3, min_rate=1.0)
+    pred = predict(d.system, d.G, 1e-3, noise, 1).velocity_std
+    s = d.system
+    from scipy.linalg import expm
+    Ad = expm(s.A * 1e-3)
+    Qd = process_discretised(s.A, noise.process, 1e-3) + 1e-20 * np.eye(s.n)
+    R = np.diag(np.asarray(noise.output_std) ** 2)
+    P = solve_discrete_are(Ad.T, s.C.T, Qd, R)
+    L = P @ s.C.T @ np.linalg.inv(s.C @ P @ s.C.T + R)
+    kf = math.sqrt(((np.eye(s.n) - L @ s.C) @ P)[1, 1])
+    assert kf <= pred <= 1.1 * kf
+
+
+def test_auto_needs_the_lyapunov_norm_for_a_load_state():
+    d0, noise = _servo_design()
+    with pytest.raises(ValueError, match='auto with observer.estimate_load needs '
+                                         'certificate_norm: lyapunov'):
+        auto_tune(replace(d0, norm='spectral'), noise, 1e-3)
+
+
+def test_an_unreachable_minimum_rate_is_a_clear_error():
+    cfg = load_config(config_path('small_servo.yaml'))
+    values = dict(cfg.values, **{'observer.min_rate': 5000.0})
+    with pytest.raises(ValueError, match='observer.min_rate: 5000.0 cannot be certified: it '
+                                         'is beyond'):
+        build(values)
+
+
+def test_more_current_noise_means_the_observer_trusts_the_current_less():
+    """current_filtered: the velocity's gain on the torque measurement falls as its noise
+    grows, and the predicted error rises towards that of position alone."""
+    m = make_observer_model(SERVO, 'current_filtered')
+    d0 = paper_design(m, norm='lyapunov', estimate_load=True)
+    g, err = [], []
+    for sigma in (0.05, 0.5, 5.0):
+        noise = inputs_for(d0, SensorModel(10000, sigma), ModelNoise(0.02, 0.5))
+        d = auto_tune(d0, noise, 1e-3)
+        g.append(abs(d.G[1, 1]))
+        err.append(predict(d.system, d.G, 1e-3, noise, 1).velocity_std)
+    assert g[0] > g[1] >= g[2]
+    assert err[0] < err[1] <= err[2]

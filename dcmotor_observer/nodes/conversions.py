@@ -8,7 +8,9 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
-NS = 1_000_000_000
+from ..errors import eigenvalues_text
+from ..stream import NS
+
 
 # Sensor-data QoS (best effort: matches reliable and best-effort publishers) with a deep
 # queue: the default depth of 5 loses samples whenever a callback runs a little late.
@@ -54,9 +56,14 @@ def kv(key: str, value) -> KeyValue:
     return KeyValue(key=key, value=str(value))
 
 
+def values_of(fields: Dict[str, object], prefix: str = '') -> List[KeyValue]:
+    """Return a dict of report fields as diagnostic key/values."""
+    return [kv(prefix + k, v) for k, v in fields.items()]
+
+
 def certificate_values(cert) -> List[KeyValue]:
     """Return the certificate's fields as diagnostic key/values."""
-    eig = ', '.join(f'{re:.6g}' + (f'{im:+.6g}j' if im else '') for re, im in cert.eigenvalues)
+    eig = eigenvalues_text(cert.eigenvalues)
     out = [kv('certificate.contracting', cert.contracting), kv('certificate.norm', cert.norm),
            kv('certificate.log_norm [1/s]', cert.log_norm),
            kv('certificate.rate [1/s]', cert.rate),

@@ -28,7 +28,9 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 from .conversions import SENSOR_QOS, stamp_ns  # noqa: E402
 from ..config import load_config  # noqa: E402
+from ..errors import eigenvalues_text  # noqa: E402
 from ..paths import config_file  # noqa: E402
+from ..report import disturbance_report  # noqa: E402
 
 
 class Monitor(Node):
@@ -69,6 +71,10 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5) -> dic
     """Run the demo; return the summary it prints."""
     cfg = load_config(config, 'observer')
     cert = cfg.design.certificate()
+    for name in ('demo.csv', 'demo.png'):  # a failed run must not leave an old result
+        path = os.path.join(out, name)
+        if os.path.exists(path):
+            os.remove(path)
     rclpy.init()
     mon = Monitor()
     env = dict(os.environ)
@@ -127,8 +133,10 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5) -> dic
         'initial_error [rad/s]': float(abs(err[0])),
         'certificate': cert.reason,
         'certified_rate [1/s]': cert.rate,
-        'eigenvalues [1/s]': ', '.join(f'{re:.4g}' + (f'{im:+.4g}j' if im else '')
-                                       for re, im in cert.eigenvalues),
+        'eigenvalues [1/s]': eigenvalues_text(cert.eigenvalues, 4),
+        'predicted_velocity_noise_std [rad/s]': cfg.prediction.velocity_std,
+        **{k: v for k, v in disturbance_report(cfg, cert).items()
+           if k == 'disturbance_bound'},
         'diagnostics': d.message if d is not None else 'none received while running',
         'plot': png, 'csv': os.path.join(out, 'demo.csv'),
     }

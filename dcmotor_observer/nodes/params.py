@@ -1,21 +1,25 @@
-"""ROS parameters <-> the core's config schema (:data:`dcmotor_observer.config.SCHEMA`).
+"""ROS parameters <-> the core's schema (:data:`dcmotor_observer.schema.SCHEMA`).
 
-Every schema entry is declared with a ParameterDescriptor carrying its
-description, unit, valid range and whether it may change at runtime, so
-``ros2 param describe`` explains it. The values read back form the same flat
-dict that :func:`dcmotor_observer.config.build` takes from a YAML file.
+Every parameter a node declares (:data:`dcmotor_observer.schema.NODES`) gets a
+ParameterDescriptor with its description, unit, valid range and whether the node takes
+it at runtime, so ``ros2 param describe`` explains it, and a value, so that ``ros2 param
+get`` and ``ros2 param dump`` show it: a list that is empty by default is declared with
+dynamic typing (ROS types an empty list as a byte array, so a double array could not be
+set over it otherwise, nor cleared back to ``[]``). The values read back form the same
+flat dict that :func:`dcmotor_observer.config.build` takes from a YAML file.
 """
 
-from typing import Any, Dict, Iterable
+from typing import Any, Dict, List
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, \
     ParameterType
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException, \
-    ParameterUninitializedException
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..config import build, Config, ParamSpec, SCHEMA
+from ..config import build, Config
+from ..paramfile import closest, is_ros_own
+from ..schema import ALIASES, NodeParams, ParamSpec, SCHEMA
 
 
 class StartupError(Exception):
@@ -27,15 +31,15 @@ _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_IN
           list: ParameterType.PARAMETER_DOUBLE_ARRAY}
 
 
-def descriptor(spec: ParamSpec) -> ParameterDescriptor:
-    """Return the ParameterDescriptor of a schema entry."""
+def descriptor(spec: ParamSpec, runtime: bool) -> ParameterDescriptor:
+    """Return the ParameterDescriptor of a schema entry (read-only unless ``runtime``)."""
     unit = f' [{spec.unit}]' if spec.unit else ''
     d = ParameterDescriptor(
         name=spec.name, type=_TYPES[spec.type],
         description=f'{spec.description}{unit}',
         additional_constraints=f'must be {spec.rule()}' + (
-            '' if spec.runtime else '; read-only after start'),
-        read_only=not spec.runtime)
+            '' if runtime else '; read-only after start'),
+        read_only=not runtime, dynamic_typing=spec.type is list)
     if spec.type is float and (spec.low > -float('inf') or spec.high < float('inf')):
         d.floating_point_range = [FloatingPointRange(
             from_value=max(spec.low, -1.7e308), to_value=min(spec.high, 1.7e308), step=0.0)]
@@ -45,59 +49,83 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     return d
 
 
-def declare(node: Node, prefixes: Iterable[str]) -> None:
-    """Declare every schema parameter whose name starts with one of ``prefixes``.
+def overrides(node: Node) -> Dict[str, Any]:
+    """Return the parameter overrides the node was started with (files, -p), by name.
 
-    Open lower bounds (> 0) are enforced by the core's validation, which
-    names the rule; the descriptor's range is the closed interval.
+    rclpy has no public getter for these; ``Node._parameter_overrides`` is the one
+    private attribute this package reads, here only: it is how a node can see the names in
+    its parameter file that it does not declare (misspelt ones, old ones).
     """
-    prefixes = tuple(prefixes)
+    return {name: p.value for name, p in getattr(node, '_parameter_overrides', {}).items()}
+
+
+def declare(node: Node, node_params: NodeParams) -> None:
+    """Declare every schema parameter of the node (see the module docstring).
+
+    Open lower bounds (> 0) are enforced by the core's validation, which names the rule;
+    the descriptor's range is the closed interval.
+    """
+    given = overrides(node)
     for name, spec in SCHEMA.items():
-        if not name.startswith(prefixes):
+        if not node_params.declares(name) or spec.alias_of:
             continue
         try:
-            if spec.type is list:
-                # an empty list would be typed as a byte array: declare the type only
-                node.declare_parameter(name, Parameter.Type.DOUBLE_ARRAY, descriptor(spec))
-            else:
-                node.declare_parameter(name, spec.default, descriptor(spec))
+            node.declare_parameter(name, spec.default,
+                                   descriptor(spec, node_params.takes_at_runtime(name)))
         except (InvalidParameterTypeException, InvalidParameterValueException) as e:
             # a parameter file or -p override that ROS refuses: say it in the schema's words
-            given = node._parameter_overrides.get(name)
-            value = given.value if given is not None else spec.default
+            value = given.get(name, spec.default)
             kind = 'of the wrong type' if isinstance(e, InvalidParameterTypeException) \
                 else 'out of range'
             raise ValueError(f'{name}: {value!r} must be {spec.rule()} ({kind}; '
                              f'ROS: {e})') from e
 
 
-def values(node: Node, prefixes: Iterable[str]) -> Dict[str, Any]:
-    """Return the declared schema parameters as a flat dict (unset lists: their default)."""
-    prefixes = tuple(prefixes)
+def values(node: Node, node_params: NodeParams) -> Dict[str, Any]:
+    """Return the node's declared schema parameters as a flat dict, plus old names given."""
     out: Dict[str, Any] = {}
     for name, spec in SCHEMA.items():
-        if not name.startswith(prefixes):
-            continue
-        try:
-            v = node.get_parameter(name).value
-        except ParameterUninitializedException:
-            v = spec.default
-        out[name] = list(v) if spec.type is list else v
+        if node_params.declares(name) and not spec.alias_of:
+            out[name] = as_python(node.get_parameter(name))
+    given = overrides(node)
+    for old in ALIASES:
+        if old in given:
+            out[old] = given[old]
     return out
 
 
 def as_python(p: Parameter) -> Any:
     """Return a parameter's value as the plain Python type the schema checks."""
     v = p.value
-    if p.type_ == Parameter.Type.DOUBLE_ARRAY:
-        return [float(x) for x in v]
+    if p.type_ in (Parameter.Type.DOUBLE_ARRAY, Parameter.Type.BYTE_ARRAY,
+                   Parameter.Type.INTEGER_ARRAY) or isinstance(v, (list, tuple)):
+        return [float(x) if not isinstance(x, bytes) else float(x[0]) for x in (v or [])]
     return v
 
 
-def load(node: Node, prefixes: Iterable[str], observer: bool = True) -> Config:
-    """Declare the node's parameters and build its Config; StartupError names the field."""
+def unknown_names(node: Node, node_params: NodeParams) -> List[str]:
+    """Return a warning per overridden name the schema does not know (with the closest)."""
+    out = []
+    for name in overrides(node):
+        if name in SCHEMA or is_ros_own(name):
+            continue
+        near = closest(name)
+        out.append(f'{name}: unknown parameter, ignored' +
+                   (f'; did you mean {near}?' if near else ''))
+    return out
+
+
+def load(node: Node, node_params: NodeParams, observer: bool = True) -> Config:
+    """Declare the node's parameters and build its Config; StartupError names the field.
+
+    Unknown names in the parameter file and old names are logged as warnings.
+    """
     try:
-        declare(node, prefixes)
-        return build(values(node, prefixes), observer=observer)
+        declare(node, node_params)
+        cfg = build(values(node, node_params), observer=observer, strict=False)
     except ValueError as e:
         raise StartupError(f'bad parameters: {e}') from e
+    for w in unknown_names(node, node_params) + [w for w in cfg.warnings
+                                                 if 'unknown parameter' not in w]:
+        node.get_logger().warn(w)
+    return cfg

@@ -1,15 +1,15 @@
 """The player node: publish a bag's messages at their recorded times (no ros2 bag needed).
 
 ``ros2 run dcmotor_observer player --ros-args -p player.bag:=<folder or .mcap>``
-publishes every topic of the bag with its recorded type (raw CDR, unchanged), spaced
-as recorded, scaled by ``player.rate``; ``player.loop`` starts again at the end (the
-observer then sees time jump back and resets); ``player.publish_clock`` publishes the
-log times on /clock for ``use_sim_time``. Damaged bags play up to the damage, with a
-warning.
+publishes every topic of the bag with its recorded type (raw CDR, unchanged), in log-time
+order, spaced as recorded, scaled by ``player.rate``; at the end it exits with status 0,
+unless ``player.loop`` starts it again (the observer then sees time jump back and
+resets); ``player.publish_clock`` publishes the log times on /clock for
+``use_sim_time``. Damaged bags play up to the damage, with a warning.
 """
 
 import importlib
-import sys
+from typing import Optional
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -17,11 +17,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from . import params
 from .conversions import SENSOR_QOS, to_stamp
-from .observer_node import run
 from .params import StartupError
+from .runner import main_for, StopFlag
 from ..bag import BagReader
-
-PREFIXES = ('player.',)
+from ..schema import NODES
 
 
 def message_class(msgtype: str):
@@ -33,10 +32,12 @@ def message_class(msgtype: str):
 class PlayerNode(Node):
     """Bag player (see the module docstring)."""
 
-    def __init__(self, node_name: str = 'player', **kwargs):
+    def __init__(self, node_name: str = 'player', stop: Optional[StopFlag] = None,
+                 **kwargs):
         """Open the bag and set up one publisher per topic."""
         super().__init__(node_name, **kwargs)
-        cfg = params.load(self, PREFIXES, observer=False)
+        self._stop = stop
+        cfg = params.load(self, NODES['player'], observer=False)
         try:
             if not cfg['player.bag']:
                 raise ValueError("player.bag: '' must name a bag folder or an .mcap file")
@@ -104,12 +105,14 @@ class PlayerNode(Node):
             self._t0_wall = now
         elif not self.done:
             self.done = True
-            self.get_logger().info(f'played {self.published} messages')
+            self._timer.cancel()
+            self.get_logger().info(f'played {self.published} messages: done')
+            if self._stop is not None:  # a moment for the last messages to leave, then exit
+                self._end = self.create_timer(0.5, lambda: self._stop.set('played the bag'),
+                                              clock=self._steady)
 
 
-def main(argv=None) -> None:
-    """Entry point of ``ros2 run dcmotor_observer player``."""
-    sys.exit(run(PlayerNode, argv))
+main = main_for(PlayerNode)
 
 
 if __name__ == '__main__':

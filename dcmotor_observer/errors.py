@@ -1,0 +1,45 @@
+"""Errors of bad input: each names the parameter (or field), the value and the rule.
+
+The core raises :class:`FieldError` with its own field name (``MotorParameters.Rt``);
+the message shows the parameter name a user writes (``motor.armature_resistance``),
+looked up in :data:`dcmotor_observer.schema.PARAMETER_OF`, the one place where the two
+are mapped. A FieldError is a ValueError, so callers that catch ValueError (the CLI, the
+nodes) report it the same way.
+"""
+
+from typing import Any
+
+from .schema import PARAMETER_OF
+
+
+class FieldError(ValueError):
+    """A value that breaks a rule: ``field``, ``value`` and ``rule`` in words."""
+
+    def __init__(self, field: str, value: Any, rule: str):
+        """Keep the parts; the message is built from them."""
+        self.field, self.value, self.rule = field, value, rule
+        super().__init__(self.message())
+
+    @property
+    def parameter(self) -> str:
+        """Return the parameter name of the field (the field itself when it has none)."""
+        return PARAMETER_OF.get(self.field, self.field)
+
+    def message(self) -> str:
+        """Return '<parameter>: <value> <rule>'."""
+        return f'{self.parameter}: {self.value!r} {self.rule}'
+
+    def __str__(self) -> str:
+        """Return the message."""
+        return self.message()
+
+
+def fmt(x: float) -> str:
+    """Return a number with 6 significant digits (for messages, tables and diagnostics)."""
+    return f'{x:.6g}'
+
+
+def eigenvalues_text(eigenvalues, digits: int = 6) -> str:
+    """Return [[re, im], ...] as '-1, -2+3j, -2-3j' (the one formatting of eigenvalues)."""
+    return ', '.join(f'{re:.{digits}g}' + (f'{im:+.{digits}g}j' if im else '')
+                     for re, im in eigenvalues)

@@ -1,0 +1,724 @@
+"""Identification: the motor's data and the observer's noise model from measured samples.
+
+Input: sample arrays (``t`` [s], ``position`` [rad], ``armature_current`` [A], and, if the
+drive reports it, ``armature_voltage`` [V]; ``field_current`` for a field motor), as a
+bag gives them. Nothing here needs the truth. The steps (docs/identification.md):
+
+1. **Sensors.** The encoder quantum is the spacing of the recorded positions; the
+   current noise is estimated from its second differences (robustly: the median
+   absolute deviation), and outliers are those far from a running median.
+2. **Mechanics, by the prediction-error method.** The model theta'' = c u(i) -
+   b theta' - f+ s+(omega) + f- s-(omega) - d0 + w, with u(i) = i (armature), i^2
+   (series) or iw it (field), s+/s- the forward/backward parts of a smooth sign of the
+   (smoothed) velocity, a load-like random walk and white acceleration noise w. For
+   given (b, noise intensities) the steady-state Kalman predictor of the position is a
+   linear filter, so the innovations are linear in (c, f+, f-, d0): they are solved by
+   least squares inside a Nelder-Mead search over the rest, which maximises the Gaussian
+   likelihood of the innovations. Unlike least squares on the noisy current and a
+   differentiated position, this is not biased by the current noise (the predictor
+   filters it) and needs no second derivative of a quantised position.
+3. **Electrics, by output error** (only with a voltage): the current equation
+   L i' = u - R i - K omega (armature; series: - K i omega) simulated from the measured
+   voltage and the smoothed velocity, fitted to the measured current. It gives R, L and
+   the back-EMF constant, hence J = K / c. Without a voltage R and L cannot be
+   identified, and J only from a torque constant given in the seed file.
+4. **The observer's noise model**, by the same likelihood on the structure it will run
+   (current_filtered with a load state, or full with a load state): the random-walk
+   intensities of the motor torque and the unmodelled torque, and the current noise.
+
+Fit quality is reported on a held-out last part of the data (the innovations there,
+against their predicted size), and the standard deviation of every parameter (from the
+least-squares covariance and the likelihood's curvature) says which are poorly excited.
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Dict, List, Optional, Tuple
+import warnings
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+from scipy.optimize import minimize
+from scipy.signal import butter, filtfilt, lfilter, ss2tf
+
+from .motors import MotorParameters
+from .noise import process_discretised
+
+MIN_SECONDS = 2.0
+MIN_SAMPLES = 1000
+SIGN_WIDTH = 0.5  # [rad/s]: the smooth sign tanh(omega / width) of the friction regressors
+
+
+class IdentificationError(ValueError):
+    """The data cannot identify the motor; the message says why and what to record."""
+
+
+@dataclass
+class Estimate:
+    """One identified quantity: value, standard deviation (nan: unknown), unit, note."""
+
+    value: float
+    std: float = math.nan
+    unit: str = ''
+    note: str = ''
+
+    @property
+    def poorly_excited(self) -> bool:
+        """Return whether the value is not well determined (std above 20 % of it)."""
+        return math.isfinite(self.std) and abs(self.std) > 0.2 * abs(self.value)
+
+
+@dataclass
+class Identification:
+    """What identify found: estimates by name, the fit quality, warnings, the not-identified.
+
+    ``parameters`` maps a parameter name of the schema (``motor.inertia``, ...) to its
+    value, ready for a parameter file; ``estimates`` holds the identified quantities with
+    their uncertainty; ``quality`` the held-out fit.
+    """
+
+    parameters: Dict[str, object] = field(default_factory=dict)
+    estimates: Dict[str, Estimate] = field(default_factory=dict)
+    quality: Dict[str, float] = field(default_factory=dict)
+    warnings: List[str] = field(default_factory=list)
+    not_identified: List[str] = field(default_factory=list)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _robust_std(x: np.ndarray) -> float:
+    x = x[np.isfinite(x)]
+    if len(x) == 0:
+        return math.nan
+    return float(1.4826 * np.median(np.abs(x - np.median(x))))
+
+
+def encoder_quantum(position: np.ndarray) -> Tuple[float, bool]:
+    """Return (quantum [rad], quantised?) of recorded positions.
+
+    The quantum is the most common spacing of the distinct recorded values; the positions
+    are quantised when they all lie on that grid (to 1e-6 of it).
+    """
+    u = np.unique(position)
+    if len(u) < 3:
+        return math.nan, False
+    d = np.diff(u)
+    d = d[d > 1e-15 * max(1.0, float(np.max(np.abs(u))))]
+    if len(d) == 0:
+        return math.nan, False
+    q = float(np.median(d[d <= 1.5 * np.min(d)]))
+    k = (u - u[0]) / q
+    quantised = bool(np.max(np.abs(k - np.round(k))) < 1e-3)
+    return q, quantised
+
+
+def smoothed_velocity(t: np.ndarray, position: np.ndarray, cutoff: float = 20.0) -> np.ndarray:
+    """Return a zero-phase low-passed finite difference of the position [rad/s]."""
+    dt = float(np.median(np.diff(t)))
+    w = np.gradient(position, t)
+    fc = min(cutoff, 0.4 / dt)
+    b, a = butter(2, fc * 2 * dt)
+    return filtfilt(b, a, w)
+
+
+def median_gate(x: np.ndarray, sigma: float, threshold: float = 5.0,
+                window: int = 7) -> Tuple[np.ndarray, int]:
+    """Replace values further than threshold * sigma from their running median (causal)."""
+    if not sigma > 0 or len(x) <= window:
+        return x.copy(), 0
+    pad = np.concatenate([np.full(window, np.nan), x])
+    w = np.lib.stride_tricks.sliding_window_view(pad[:-1], window)
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)
+        med = np.nanmedian(w, axis=1)
+    out = np.isfinite(med) & (np.abs(x - med) > threshold * sigma)
+    y = x.copy()
+    y[out] = med[out]
+    return y, int(out.sum())
+
+
+class _Predictor:
+    """The steady-state Kalman predictor of a linear model, run as linear filters.
+
+    x' = A x + B u + w (w: intensity Qc), y_k = C x_k + v_k (covariance R), inputs held
+    as the mean of the two ends of each sample period. ``filters(y, U)`` returns the
+    filtered outputs (I - H_y) y and the filtered inputs H_u u, so that the innovations
+    are ``y_f - sum_j p_j U_f[j]`` for input weights p.
+    """
+
+    def __init__(self, A, B, C, Qc, R, dt):
+        n = A.shape[0]
+        self.m = C.shape[0]
+        E = np.zeros((2 * n, 2 * n))
+        E[:n, :n] = A * dt
+        E[:n, n:] = np.eye(n) * dt
+        from scipy.linalg import expm
+        F = expm(E)
+        Ad, Gam = F[:n, :n], F[:n, n:]
+        Bd = Gam @ B
+        Qd = process_discretised(A, Qc, dt) + 1e-300 * np.eye(n)
+        # solve in units where the noise is of order one
+        s = np.sqrt(np.maximum(np.diag(Qd), 1e-300))
+        for i, c in enumerate(C.T):
+            if np.any(c):
+                s[i] = max(s[i], math.sqrt(float(np.max(np.diag(R)))))
+        D, Di = np.diag(1 / s), np.diag(s)
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')
+            Ps = solve_discrete_are((D @ Ad @ Di).T, (C @ Di).T, D @ Qd @ D, R)
+        P = Di @ Ps @ Di
+        self.S = C @ P @ C.T + R
+        L = Ad @ P @ C.T @ np.linalg.inv(self.S)
+        self.F = Ad - L @ C
+        self.L, self.Bd, self.C = L, Bd, C
+        self.rho = float(np.max(np.abs(np.linalg.eigvals(self.F))))
+
+    def filters(self, Y: np.ndarray, U: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Return (Y_f: N x m, U_f: N x m x r) as described in the class docstring."""
+        N, m = Y.shape
+        r = U.shape[1]
+        Ubar = np.vstack([0.5 * (U[:-1] + U[1:]), U[-1:]])
+        Yf = Y.copy()
+        for j in range(m):
+            num, den = ss2tf(self.F, self.L[:, j:j + 1], self.C, np.zeros((m, 1)))
+            for i in range(m):
+                # the predicted y_i from y_j: a one-step delay (x_k+1 uses y_k)
+                Yf[:, i] -= lfilter(num[i], den, Y[:, j])
+        Uf = np.zeros((N, m, r))
+        if r:
+            num, den = ss2tf(self.F, self.Bd, self.C, np.zeros((m, self.Bd.shape[1])))
+            for i in range(m):
+                b = num[i] if num.ndim == 2 else num
+                for k in range(r):
+                    Uf[:, i, k] = lfilter(b, den, Ubar[:, k])
+        return Yf, Uf
+
+
+def _nll(r: np.ndarray, S: np.ndarray) -> float:
+    """Return the Gaussian negative log-likelihood of innovations r (N x m), covariance S."""
+    N = len(r)
+    sign, logdet = np.linalg.slogdet(S)
+    if sign <= 0:
+        return math.inf
+    Si = np.linalg.inv(S)
+    return 0.5 * (N * logdet + float(np.einsum('ki,ij,kj->', r, Si, r)))
+
+
+def _hessian_std(f, x: np.ndarray, h: float = 1e-3) -> np.ndarray:
+    """Return sqrt(diag(H^-1)) of f at x (a numerical Hessian): the parameters' std."""
+    k = len(x)
+    H = np.zeros((k, k))
+    f0 = f(x)
+    for i in range(k):
+        for j in range(i, k):
+            ei = np.zeros(k)
+            ej = np.zeros(k)
+            ei[i] = h
+            ej[j] = h
+            H[i, j] = H[j, i] = (f(x + ei + ej) - f(x + ei - ej) - f(x - ei + ej) +
+                                 f(x - ei - ej)) / (4 * h * h)
+    try:
+        cov = np.linalg.inv(H)
+        return np.sqrt(np.maximum(np.diag(cov), 0.0)) if np.all(np.isfinite(cov)) else \
+            np.full(k, math.nan)
+    except np.linalg.LinAlgError:
+        _ = f0
+        return np.full(k, math.nan)
+
+
+# --------------------------------------------------------------------------- the fit
+
+
+@dataclass
+class _Data:
+    t: np.ndarray
+    y: np.ndarray  # position relative to the first sample [rad]
+    current: np.ndarray  # outlier-gated armature current [A]
+    torque_input: np.ndarray  # u(i): i, i^2 or iw it
+    field: Optional[np.ndarray]
+    voltage: Optional[np.ndarray]
+    w_smooth: np.ndarray
+    dt: float
+    q: float
+    R_theta: float
+    sigma_i: float
+    burn: int
+    train: slice
+    test: slice
+
+
+def _prepare(s: Dict[str, np.ndarray], kind: str, hold_out: float,
+             result: Identification) -> _Data:
+    for name in ('t', 'position', 'armature_current'):
+        if name not in s or len(s[name]) == 0:
+            raise IdentificationError(
+                f'identify: the data has no {name}; identify needs the position and the '
+                'armature current (io.current_source: topic or effort)')
+    if kind == 'field' and 'field_current' not in s:
+        raise IdentificationError('identify: a field motor needs field_current too')
+    t = np.asarray(s['t'], dtype=float)
+    ok = np.isfinite(t) & np.isfinite(s['position']) & np.isfinite(s['armature_current'])
+    for name in ('armature_voltage', 'field_current'):
+        if name in s:
+            ok &= np.isfinite(s[name])
+    if ok.sum() < len(t):
+        result.warnings.append(f'{len(t) - int(ok.sum())} samples with non-finite values '
+                               'were left out')
+    order = np.argsort(t[ok], kind='stable')
+    sel = {k: np.asarray(v, dtype=float)[ok][order] for k, v in s.items() if np.ndim(v)}
+    t = sel['t']
+    keep = np.concatenate([[True], np.diff(t) > 0])
+    sel = {k: v[keep] for k, v in sel.items()}
+    t = sel['t']
+    N = len(t)
+    duration = float(t[-1] - t[0]) if N else 0.0
+    if N < MIN_SAMPLES or duration < MIN_SECONDS:
+        raise IdentificationError(
+            f'identify: {N} samples over {duration:.3g} s is too short; record at least '
+            f'{MIN_SECONDS:g} s and {MIN_SAMPLES} samples of motion (back and forth, with '
+            'changing current)')
+    dts = np.diff(t)
+    dt = float(np.median(dts))
+    irregular = float(np.mean(np.abs(dts - dt) > 0.25 * dt))
+    if irregular > 0.05:
+        result.warnings.append(f'{100 * irregular:.1f} % of the sample periods differ from the '
+                               f'median {dt:.6g} s by more than 25 %: the fit assumes a steady '
+                               'rate')
+    pos = sel['position']
+    q, quantised = encoder_quantum(pos)
+    span = float(np.max(pos) - np.min(pos))
+    if not span > 0 or (math.isfinite(q) and span < 20 * q):
+        raise IdentificationError(
+            f'identify: the position hardly changes (range {span:.3g} rad); the motor must '
+            'move for its mechanics to be identified: record a run with motion')
+    if quantised:
+        R_theta = q * q / 12.0
+    else:
+        # no grid: the position noise from its high-frequency content
+        sig = _robust_std(np.diff(pos, 2)) / math.sqrt(6.0)
+        R_theta = max(sig * sig, 1e-24)
+        result.warnings.append('the positions are not on a grid (no quantised encoder); '
+                               f'their noise, {math.sqrt(R_theta):.3g} rad, is used instead')
+    i_raw = sel['armature_current']
+    sigma_i = _robust_std(np.diff(i_raw, 2)) / math.sqrt(6.0)
+    i_gated, n_out = median_gate(i_raw, sigma_i)
+    if n_out:
+        result.warnings.append(f'{n_out} current outliers (beyond 5 noise stds from the '
+                               'median of 7) were replaced by the median')
+    result.quality['current_outliers'] = n_out
+    field = sel.get('field_current')
+    if kind == 'armature':
+        u = i_gated
+    elif kind == 'series':
+        u = i_gated * i_gated
+    else:
+        field, _ = median_gate(field, _robust_std(np.diff(field, 2)) / math.sqrt(6.0))
+        u = i_gated * field
+    # excitation: the current's slow part (what moves the rotor) against its noise there
+    b_lp, a_lp = butter(2, min(20.0, 0.4 / dt) * 2 * dt)
+    slow = filtfilt(b_lp, a_lp, u)
+    passed = max(sigma_i, 1e-12) * math.sqrt(2 * 20.0 * dt) * (
+        1 if kind == 'armature' else 2 * float(np.sqrt(np.mean(i_gated ** 2))))
+    if np.std(slow) < 3 * passed:
+        result.warnings.append('the current hardly changes: the torque gain c = K/J is poorly '
+                               'excited (drive the motor back and forth)')
+    w = smoothed_velocity(t, pos)
+    cut = int(round((1.0 - hold_out) * N))
+    burn = min(int(round(0.5 / dt)), cut // 4)
+    return _Data(t=t, y=pos - pos[0], current=i_gated, torque_input=u, field=field,
+                 voltage=sel.get('armature_voltage'), w_smooth=w, dt=dt,
+                 q=q if quantised else math.sqrt(12 * R_theta), R_theta=R_theta,
+                 sigma_i=sigma_i, burn=burn, train=slice(0, cut), test=slice(cut, N))
+
+
+def _moving(d: _Data, speed: float = 3.0, margin: float = 0.03) -> np.ndarray:
+    """Return which samples the mechanics are judged on: turning, not near a standstill.
+
+    At rest the rotor may stick (static friction, not in the model): samples with
+    |omega| below ``speed`` [rad/s], and ``margin`` [s] around them, are left out of the
+    likelihood (the predictor still runs through them).
+    """
+    slow = np.abs(d.w_smooth) < speed
+    k = max(1, int(round(margin / d.dt)))
+    near = np.convolve(slow.astype(float), np.ones(2 * k + 1), mode='same') > 0
+    if np.mean(~near) < 0.2:
+        return np.ones(len(slow), dtype=bool)  # hardly any motion: judge every sample
+    return ~near
+
+
+def _friction_regressors(w: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    s = np.tanh(w / SIGN_WIDTH)
+    return np.maximum(s, 0.0), np.maximum(-s, 0.0)
+
+
+def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
+    """Fit (c, b, f+, f-, d0) and the noise of the mechanics by the prediction error.
+
+    The torque input v = u(i) is a state that the current measures with noise (v_m =
+    u(i_measured)), not an exact input: least squares on a noisy regressor is biased
+    towards zero (errors in variables), a predictor that filters the measured v is not.
+    States (theta, omega, v): theta' = omega, omega' = c v - b omega - f+ s+ + f- s- - d0
+    + w, v' a random walk; outputs theta (quantisation noise) and v_m (noise R_v). The
+    friction and offset regressors are known inputs whose weights (f+, f-, d0) are solved
+    by least squares for each (c, b, noise intensities) that Nelder-Mead tries.
+    """
+    sp, sn = _friction_regressors(d.w_smooth)
+    moves = {'forward': float(np.mean(sp > 0.5)), 'backward': float(np.mean(sn > 0.5))}
+    # a constant load and asymmetric Coulomb friction act alike on a turning motor (s+ +
+    # s- = 1 away from rest): the load is folded into f+ and f- rather than fitted apart
+    use = [moves['forward'] > 0.02, moves['backward'] > 0.02]
+    names = ['f+', 'f-']
+    regress = np.column_stack([-sp, sn])[:, use]
+    if not any(use):
+        regress = np.zeros((len(sp), 0))
+    for direction, frac in moves.items():
+        if frac <= 0.02:
+            result.warnings.append(f'the motor hardly turned {direction} ({100 * frac:.1f} % '
+                                   f'of the time): its Coulomb friction in that direction is '
+                                   'not identified and is set equal to the other direction\'s')
+    C = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    v_m = d.torque_input
+    Y = np.column_stack([d.y, v_m])
+    B = np.array([[0.0], [1.0], [0.0]])
+    v_scale = max(float(np.std(v_m)), 1e-12)
+    tr = d.train
+
+    def model(x):
+        c, b = x[0], x[1]
+        qw, qv, rv = 10.0 ** x[2], 10.0 ** x[3], 10.0 ** x[4]
+        A = np.array([[0.0, 1.0, 0.0], [0.0, -b, c], [0.0, 0.0, 0.0]])
+        return _Predictor(A, B, C, np.diag([0.0, qw, qv]), np.diag([d.R_theta, rv]), d.dt)
+
+    moving = _moving(d)
+
+    def solve(x, part):
+        try:
+            pr = model(x)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        if not pr.rho < 1.0:
+            return None
+        Yf, Uf = pr.filters(Y[part], regress[part])
+        k0 = d.burn if part.start == 0 else min(d.burn, len(Yf) // 4)
+        keep = np.flatnonzero(moving[part][k0:]) + k0
+        Yk, Uk = Yf[keep], Uf[keep]
+        Wh = np.linalg.cholesky(np.linalg.inv(pr.S)).T  # whitening: r^T S^-1 r = |Wh r|^2
+        yw = np.concatenate([Wh[0, 0] * Yk[:, 0] + Wh[0, 1] * Yk[:, 1],
+                             Wh[1, 1] * Yk[:, 1]])
+        Aw = np.concatenate([Wh[0, 0] * Uk[:, 0, :] + Wh[0, 1] * Uk[:, 1, :],
+                             Wh[1, 1] * Uk[:, 1, :]])
+        p = np.linalg.solve(Aw.T @ Aw + 1e-12 * np.eye(Aw.shape[1]), Aw.T @ yw) \
+            if Aw.shape[1] else np.zeros(0)
+        r = Yk - Uk @ p
+        return pr, p, r, Aw
+
+    def objective(x):
+        if not (x[0] > 0 and x[1] >= 0 and np.all(np.abs(x[2:]) < 18)):
+            return 1e300
+        out = solve(x, tr)
+        if out is None:
+            return 1e300
+        pr, p, r, _ = out
+        v = _nll(r, pr.S)
+        return v if math.isfinite(v) else 1e300
+
+    # starts: c from the ratio of acceleration to torque input (rough), b, noise decades
+    a_s = np.gradient(d.w_smooth, d.t)
+    b_lp, a_lp = butter(2, min(5.0, 0.4 / d.dt) * 2 * d.dt)
+    vs = filtfilt(b_lp, a_lp, v_m)
+    c0 = abs(float(np.dot(filtfilt(b_lp, a_lp, a_s), vs - vs.mean()) /
+                   max(np.dot(vs - vs.mean(), vs - vs.mean()), 1e-300))) or 1.0
+    rv0 = math.log10(max(_robust_std(np.diff(v_m, 2)) ** 2 / 6.0, 1e-18))
+    qv0 = math.log10(max(v_scale ** 2, 1e-18))
+    qw0 = math.log10(max((c0 * v_scale) ** 2 * d.dt, 1e-12))
+    starts = [np.array([c0 * cf, b0, qw0 + dq, qv0, rv0]) for cf in (1.0, 2.0, 4.0)
+              for b0 in (0.3, 3.0) for dq in (-2.0, 0.0)]
+    starts = sorted(starts, key=objective)[:2]  # search from the two best
+    best = min((minimize(objective, x0, method='Nelder-Mead',
+                         options={'xatol': 1e-4, 'fatol': 1e-7, 'maxiter': 1000,
+                                  'maxfev': 1000})
+                for x0 in starts), key=lambda r: r.fun)
+    if not best.fun < 1e299:
+        raise IdentificationError('identify: no stable predictor fits the data (is the '
+                                  'position really the motor\'s angle, in rad?)')
+    x = best.x
+    pr, p, r, Aw = solve(x, tr)
+    try:
+        p_std = np.sqrt(np.maximum(np.diag(np.linalg.inv(Aw.T @ Aw)), 0.0))
+    except np.linalg.LinAlgError:
+        p_std = np.full(len(p), math.nan)
+    scale = np.maximum(np.abs(x), 1e-6)
+    x_std = _hessian_std(lambda z: objective(z * scale), x / scale, h=1e-3) * scale
+    full = dict.fromkeys(names, math.nan)
+    full_std = dict.fromkeys(names, math.nan)
+    for name, v, sd in zip([n for n, u_ in zip(names, use) if u_], p, p_std):
+        full[name], full_std[name] = float(v), float(sd)
+    if not use[0]:
+        full['f+'], full_std['f+'] = full['f-'], full_std['f-']
+    if not use[1]:
+        full['f-'], full_std['f-'] = full['f+'], full_std['f+']
+    out = {'c': float(x[0]), 'b': float(x[1]), 'f+': full['f+'], 'f-': full['f-'],
+           'qw': 10.0 ** x[2], 'qv': 10.0 ** x[3], 'rv': 10.0 ** x[4]}
+    stds = {'c': float(x_std[0]), 'b': float(x_std[1]), 'f+': full_std['f+'],
+            'f-': full_std['f-']}
+    # held-out quality: innovations against their predicted size; acceleration explained
+    test = solve(x, d.test)
+    if test is not None:
+        pr_t, _, _, _ = test
+        Yf, Uf = pr_t.filters(Y[d.test], regress[d.test])
+        k0 = min(d.burn, len(Yf) // 4)
+        keep = moving[d.test][k0:]
+        r_t = (Yf[k0:] - Uf[k0:] @ p)[keep]
+        result.quality['position_innovation_ratio_held_out'] = float(
+            np.sqrt(np.mean(r_t[:, 0] ** 2) / pr.S[0, 0]))
+        b_, a_ = butter(2, min(20.0, 0.4 / d.dt) * 2 * d.dt)
+        a_t = a_s[d.test]
+        v_t = filtfilt(b_, a_, v_m[d.test])
+        reg_t = filtfilt(b_, a_, regress[d.test], axis=0)
+        a_m = x[0] * v_t - x[1] * d.w_smooth[d.test] - reg_t @ (-p * 0) + reg_t @ p
+        result.quality['acceleration_fit_held_out [%]'] = float(
+            100.0 * (1.0 - np.linalg.norm(a_t - a_m) / max(np.linalg.norm(a_t - a_t.mean()),
+                                                           1e-300)))
+    result.quality['position_innovation_std [rad]'] = math.sqrt(pr.S[0, 0])
+    return {'values': out, 'std': stds}
+
+
+def _electrics(d: _Data, kind: str, mech: Dict[str, float],
+               result: Identification) -> Optional[Dict[str, float]]:
+    """Fit R/L, K/L, 1/L of the current equation by output error (needs the voltage)."""
+    if d.voltage is None:
+        return None
+    if kind == 'field':
+        result.not_identified.append('the field motor\'s electrical data: identify fits only '
+                                     'armature and series motors\' electrics')
+        return None
+    i_m, u, w = d.current, d.voltage, d.w_smooth
+    tr = d.train
+    i0 = float(np.median(i_m[:5]))
+
+    def simulate(theta, part):
+        alpha, beta, gamma = 10.0 ** theta
+        ii, uu, ww = i_m[part], u[part], w[part]
+        x = np.empty(len(ii))
+        x[0] = i0 if part.start == 0 else ii[0]
+        if kind == 'armature':
+            a = math.exp(-alpha * d.dt)
+            v = (-beta * ww + gamma * uu)
+            vbar = np.concatenate([0.5 * (v[:-1] + v[1:]), v[-1:]])
+            gain = (1 - a) / alpha
+            x[1:] = lfilter([0.0, gain], [1.0, -a], vbar, zi=[a * x[0]])[0][1:] \
+                if len(x) > 1 else x[1:]
+            return x
+        for k in range(1, len(x)):  # series: i' = -(alpha + beta w) i + gamma u
+            lam = alpha + beta * 0.5 * (ww[k - 1] + ww[k])
+            a = math.exp(-lam * d.dt)
+            x[k] = a * x[k - 1] + (1 - a) / lam * gamma * 0.5 * (uu[k - 1] + uu[k])
+        return x
+
+    def cost(theta):
+        x = simulate(theta, tr)
+        e = i_m[tr] - x
+        return float(np.mean(e * e)) if np.all(np.isfinite(e)) else 1e300
+
+    # starts: time constants from 0.1 ms to 1 s, K/L from the mechanics' scale
+    starts = [np.array([math.log10(a0), 0.0, math.log10(g0)])
+              for a0 in (10.0, 300.0, 3000.0) for g0 in (1.0, 100.0)]
+    best = min((minimize(cost, x0, method='Nelder-Mead',
+                         options={'xatol': 1e-4, 'fatol': 1e-12, 'maxiter': 600})
+                for x0 in starts), key=lambda r: r.fun)
+    theta = best.x
+    alpha, beta, gamma = 10.0 ** theta
+    L = 1.0 / gamma
+    R_ = alpha * L
+    K_e = beta * L
+    resid = cost(theta)
+    std = _hessian_std(lambda th: len(i_m[tr]) * cost(th) / (2 * max(resid, 1e-300)), theta,
+                       h=1e-3)
+    # in log10 units: relative std ~ ln(10) * std
+    rel = np.log(10.0) * std
+    test = i_m[d.test] - simulate(theta, d.test)
+    result.quality['current_fit_held_out [%]'] = float(
+        100.0 * (1.0 - np.linalg.norm(test) / max(np.linalg.norm(i_m[d.test] -
+                                                                   i_m[d.test].mean()),
+                                                   1e-300)))
+    return {'R': R_, 'L': L, 'K': K_e, 'rel_std': rel}
+
+
+def _observer_noise(d: _Data, structure: str, c: float, b: float,
+                    result: Identification) -> Dict[str, float]:
+    """Fit the observer structure's noise intensities by the innovations' likelihood.
+
+    current_filtered: states (theta, omega, a_m, tau), outputs theta and z = c u(i);
+    fitted: the random walks of a_m and tau and the noise of z. Otherwise (full,
+    current_fed with a load state): states (theta, omega, tau), the measured torque
+    c u(i) a known input, output theta; fitted: white acceleration noise and the random
+    walk of tau.
+    """
+    if structure == 'current_filtered':
+        C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+        A = np.array([[0, 1.0, 0, 0], [0, -b, 1.0, -1.0], [0, 0, 0, 0], [0, 0, 0, 0]])
+        B = np.zeros((4, 0))
+        Y = np.column_stack([d.y, c * d.torque_input])
+        U = np.zeros((len(d.y), 0))
+        z_var = max((abs(c) * d.sigma_i) ** 2, 1e-18) if d.field is None else \
+            max((abs(c) * d.sigma_i * float(np.mean(np.abs(d.field)))) ** 2, 1e-18)
+
+        def parts(x):
+            qa, qt, rz = 10.0 ** x
+            return np.diag([0, 0, qa, qt]), np.diag([d.R_theta, rz])
+        x0 = np.array([math.log10(z_var * 10.0), 4.0, math.log10(z_var)])
+    else:
+        C = np.array([[1.0, 0, 0]])
+        A = np.array([[0, 1.0, 0], [0, -b, -1.0], [0, 0, 0]])
+        B = np.array([[0.0], [1.0], [0.0]])
+        Y = d.y[:, None]
+        U = (c * d.torque_input)[:, None]
+
+        def parts(x):
+            qw, qt = 10.0 ** x
+            return np.diag([0, qw, qt]), np.array([[d.R_theta]])
+        x0 = np.array([math.log10(max((abs(c) * d.sigma_i) ** 2 * d.dt, 1e-12)), 4.0])
+
+    def innovations(x, part):
+        Q, R = parts(x)
+        pr = _Predictor(A, B, C, Q, R, d.dt)
+        if not pr.rho < 1.0:
+            return None, None
+        Yf, Uf = pr.filters(Y[part], U[part])
+        r = Yf - (Uf[:, :, 0] if U.shape[1] else 0.0)
+        return pr, r
+
+    def objective(x):
+        if np.any(x < -14) or np.any(x > 18):
+            return 1e300
+        try:
+            pr, r = innovations(x, d.train)
+        except (np.linalg.LinAlgError, ValueError):
+            return 1e300
+        if pr is None:
+            return 1e300
+        v = _nll(r[d.burn:], pr.S)
+        return v if math.isfinite(v) else 1e300
+
+    best = minimize(objective, x0, method='Nelder-Mead',
+                    options={'xatol': 1e-3, 'fatol': 1e-6, 'maxiter': 600})
+    x = best.x
+    try:
+        pr, r = innovations(x, d.test)
+        if pr is not None:
+            k0 = min(d.burn, len(r) // 4)
+            ratio = np.sqrt(np.mean(r[k0:] ** 2, axis=0) / np.diag(pr.S))
+            result.quality['observer_innovation_ratio_held_out'] = float(np.max(ratio))
+    except (np.linalg.LinAlgError, ValueError):
+        pass
+    return {'x': x, 'std': _hessian_std(objective, x, h=1e-2)}
+
+
+def identify(samples: Dict[str, np.ndarray], seed: MotorParameters, structure: str = 'auto',
+             hold_out: float = 0.25) -> Identification:
+    """Identify a motor and its observer's noise model from samples (module docstring).
+
+    ``seed``: the motor kind, and the values kept where the data cannot tell (J without
+    a torque constant or voltage, R and L without a voltage). ``structure``: the observer
+    model to fit the noise for: 'current_filtered' (no voltage needed), 'full' (needs the
+    voltage and the electrics), or 'auto' (full when the voltage fits, else
+    current_filtered).
+    """
+    if not 0.05 <= hold_out <= 0.5:
+        raise IdentificationError(f'--hold-out: {hold_out!r} must be in [0.05, 0.5]')
+    kind = seed.kind
+    result = Identification()
+    d = _prepare(samples, kind, hold_out, result)
+    mech = _mechanics(d, result)
+    v, sd = mech['values'], mech['std']
+    c, b = v['c'], v['b']
+    if not c > 0:
+        raise IdentificationError(
+            f'identify: the fitted torque gain c = {c:.3g} is not positive: the current does '
+            'not drive the position the way a motor does (sign convention of the current or '
+            'the position? a different joint?)')
+    elec = _electrics(d, kind, mech, result)
+    # J: from the back-EMF constant (SI: the torque constant), or a given torque constant
+    J_note = ''
+    torque_const = seed.torque_constant if kind == 'armature' else seed.Laf
+    if elec is not None and elec['rel_std'][1] < 0.2 and elec['K'] > 0:
+        K = elec['K']
+        J = K / c
+        J_note = 'from the back-EMF constant (voltage) and c'
+    elif torque_const > 0:
+        K = torque_const
+        J = K / c
+        J_note = 'from the seed\'s torque constant and c'
+        result.not_identified.append('the torque constant: taken from the seed file (J follows '
+                                     'from it); the observer depends only on K/J, Bv/J')
+    else:
+        J = seed.J
+        K = c * J
+        J_note = 'kept from the seed (no voltage and no torque constant)'
+        result.not_identified.append('J: no voltage and no torque constant in the seed, so J is '
+                                     'the seed\'s and K, Bv and the friction are scaled to it; '
+                                     'the observer depends only on their ratios')
+    if elec is None:
+        result.not_identified.append('R and L: no voltage in the data; the observer models '
+                                     'current_filtered and current_fed need neither, and the '
+                                     'simulator keeps the seed\'s')
+    rel_c = sd['c'] / abs(c) if math.isfinite(sd['c']) else math.nan
+    est = result.estimates
+    est['K/J'] = Estimate(c, sd['c'], '1/(A*s^2)' if kind == 'armature' else 'N*m/(A^2 kg*m^2)')
+    est['Bv/J'] = Estimate(b, sd['b'], '1/s')
+    est['Fc+/J'] = Estimate(v['f+'], sd['f+'], 'rad/s^2')
+    est['Fc-/J'] = Estimate(v['f-'], sd['f-'], 'rad/s^2')
+    est['J'] = Estimate(J, J * rel_c if math.isfinite(rel_c) else math.nan, 'kg*m^2', J_note)
+    est['encoder quantum'] = Estimate(d.q, math.nan, 'rad')
+    est['current noise'] = Estimate(d.sigma_i, math.nan, 'A')
+    if elec is not None:
+        rel = elec['rel_std']
+        est['R'] = Estimate(elec['R'], elec['R'] * math.hypot(rel[0], rel[2]), 'ohm')
+        est['L'] = Estimate(elec['L'], elec['L'] * rel[2], 'H')
+        est['K (back-EMF)'] = Estimate(elec['K'], elec['K'] * math.hypot(rel[1], rel[2]),
+                                       'V*s/rad')
+    for name, e in est.items():
+        if e.poorly_excited:
+            result.warnings.append(f'{name} = {e.value:.4g} +- {e.std:.2g} {e.unit}: poorly '
+                                   'excited (std above 20 % of the value)')
+    if structure == 'auto':
+        structure = 'full' if elec is not None and kind != 'field' else 'current_filtered'
+    noise = _observer_noise(d, structure, c, b, result)
+    p = result.parameters
+    p['motor.type'] = kind
+    if kind == 'armature':
+        p['motor.torque_constant'] = float(K)
+    else:
+        p['motor.mutual_inductance'] = float(K)
+    p['motor.inertia'] = float(J)
+    p['motor.viscous_friction'] = float(max(b, 0.0) * J)
+    p['motor.coulomb_friction_positive'] = float(max(v['f+'], 0.0) * J)
+    p['motor.coulomb_friction_negative'] = float(max(v['f-'], 0.0) * J)
+    if elec is not None:
+        p['motor.armature_resistance'] = float(elec['R'])
+        p['motor.armature_inductance'] = float(elec['L'])
+    counts = int(round(2 * math.pi / d.q)) if d.q > 0 else 0
+    p['sensors.encoder_counts_per_rev'] = counts
+    p['sensors.typical_current'] = float(max(np.sqrt(np.mean(d.current ** 2)), 1e-3))
+    p['observer.model'] = structure
+    p['observer.estimate_load'] = True
+    p['observer.tuning'] = 'auto'
+    p['observer.certificate_norm'] = 'lyapunov'
+    p['observer.sample_period'] = float(d.dt)
+    x = noise['x']
+    if structure == 'current_filtered':
+        qa, qt, rz = 10.0 ** x
+        sens = abs(c) if kind == 'armature' else abs(c) * (2 * p['sensors.typical_current'])
+        p['sensors.current_noise_std'] = float(math.sqrt(rz) / sens)
+        p['model_noise.current_rate'] = float(math.sqrt(qa) / sens)
+    else:
+        qw, qt = 10.0 ** x
+        p['sensors.current_noise_std'] = float(d.sigma_i)
+        p['model_noise.current_rate'] = 0.0
+    p['model_noise.torque_rate'] = float(math.sqrt(qt) * J)
+    if result.quality.get('current_outliers'):
+        p['limits.current_outlier_threshold'] = 5.0
+    result.quality['samples'] = float(len(d.t))
+    result.quality['duration [s]'] = float(d.t[-1] - d.t[0])
+    return result

@@ -1,0 +1,118 @@
+"""Running a node as a process: init, executor, spin, and every way of stopping, in one place.
+
+Shaped like the ros2/demos ``main()``: parse our own arguments, ``rclpy.init``, make
+the node, spin, destroy, shut down. What it adds is a clean stop at any moment:
+
+* rclpy's own SIGINT handler shuts the context down *while* callbacks may be running, so
+  a timer that publishes at that moment raises ("publisher's context is invalid"), and
+  a second Ctrl-C lands as KeyboardInterrupt inside ``destroy_node``. Here rclpy is
+  initialised without its signal handlers; SIGINT and SIGTERM (what ``ros2 launch``
+  sends after SIGINT) only set a flag, the spin loop checks it between callbacks, and
+  the node is destroyed and the context shut down after the loop: exit status 0, no
+  traceback, however many signals arrive and however busy the machine is.
+* The EventsExecutor of the Jazzy wheels' rclpy (7.1.x) runs no callback in ``spin()``
+  (it loops at full CPU), so every executor is driven by ``spin_once`` with a timeout.
+* A node that cannot start (bad parameters) exits 1 with the reason logged.
+"""
+
+import argparse
+import gc
+import signal
+import sys
+import threading
+from typing import Callable, Optional
+
+import rclpy
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from .params import StartupError
+
+SPIN_TIMEOUT = 0.1  # [s]: how soon the loop sees a stop request when nothing arrives
+
+
+class StopFlag:
+    """Set by SIGINT / SIGTERM (or a node that has finished), read by the spin loop."""
+
+    def __init__(self):
+        """Start unset."""
+        self._event = threading.Event()
+        self.reason = ''
+
+    def set(self, reason: str = 'stop requested') -> None:
+        """Ask the loop to stop (signal-safe: only sets a flag)."""
+        if not self._event.is_set():
+            self.reason = reason
+        self._event.set()
+
+    def __bool__(self) -> bool:
+        """Return whether a stop was asked for."""
+        return self._event.is_set()
+
+
+def make_executor(kind: str):
+    """Return the executor: 'single' (SingleThreadedExecutor) or 'events' (EventsExecutor)."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
+def spin(executor, stop: StopFlag) -> None:
+    """Run callbacks until ``stop`` is set or the context shuts down."""
+    while not stop and rclpy.ok():
+        executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+
+
+def _install(stop: StopFlag) -> None:
+    def handler(signum, frame):
+        stop.set(signal.Signals(signum).name)
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
+
+
+def run(node_factory: Callable, argv: Optional[list] = None) -> int:
+    """Make a node with ``node_factory(stop)`` and spin it; return the exit status.
+
+    The factory gets the :class:`StopFlag`, so that a node with a natural end (the
+    player at the end of its bag, a simulator with a duration) can finish the process.
+    """
+    argv = list(sys.argv if argv is None else argv)
+    args = rclpy.utilities.remove_ros_args(argv)[1:]
+    p = argparse.ArgumentParser()
+    p.add_argument('--executor', choices=('single', 'events'), default='single',
+                   help='rclpy executor (events: experimental, about 5x cheaper per message)')
+    opts, _ = p.parse_known_args(args)
+    stop = StopFlag()
+    _install(stop)
+    node = None
+    status = 0
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+        node = node_factory(stop)
+        # the start-up objects (rclpy, numpy, scipy: ~60,000) never become garbage: moved
+        # out of the collector's reach, its passes get cheaper (8 us of 49 per sample here)
+        gc.freeze()
+        executor = make_executor(opts.executor)
+        executor.add_node(node)
+        spin(executor, stop)
+        executor.remove_node(node)
+    except StartupError as e:
+        rclpy.logging.get_logger('dcmotor_observer').fatal(str(e))
+        status = 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        # nothing below may be interrupted: the signal handlers only set the flag
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+def main_for(node_class) -> Callable[[Optional[list]], None]:
+    """Return the ``main(argv)`` entry point of a node class (the ros2/demos shape)."""
+    def main(argv=None) -> None:
+        sys.exit(run(lambda stop: node_class(stop=stop), argv))
+    main.__doc__ = f'Entry point of the {node_class.__name__} process.'
+    return main

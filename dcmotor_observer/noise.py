@@ -1,0 +1,156 @@
+"""What noise does to the discrete observer: the predicted steady-state error and residual.
+
+The observer (2) with gain G is stepped exactly between samples (:mod:`observer`,
+first-order hold). With measured outputs y_k = C x_k + n_k, noisy inputs
+u_k + nu_k and process noise w(t) (the random walks of the unmodelled torque and, for
+``current_filtered``, of the motor torque), the error e = x - x_hat obeys, exactly
+for the linear part (docs/tuning.md, "The error of the sampled observer"):
+
+    e_k = Phi e_{k-1} + xi_k - Gp N v_{k-1} - Gc N v_k,     Phi = exp(M dt), M = A - GC,
+
+with v_k = [n_k; nu_k] white (covariance V), N = [G + dg/dy, B + dg/du] how they enter
+the injection, and xi_k = int exp(M s) w ds (covariance Qd, Van Loan). Then
+z_k = e_k + Gc N v_k is a first-order recursion z_k = Phi z_{k-1} + xi_k - H v_{k-1},
+H = (Phi Gc + Gp) N, whose stationary covariance solves a discrete Lyapunov equation;
+Cov(e) = Cov(z) + Gc N V N^T Gc^T, and the a posteriori residual r_k = y_k - C x_hat_k
+= C z_k + (S - C Gc N) v_k (S picks n from v).
+
+Nothing here depends on ROS; :mod:`tuning` minimises the predicted velocity error and
+:mod:`estimator`'s residual monitor compares the real residuals with the predicted ones.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Optional
+
+import numpy as np
+from scipy.linalg import expm, solve_discrete_lyapunov
+
+from .observer import foh_matrices
+
+
+@dataclass(frozen=True)
+class NoiseInputs:
+    """The noise that reaches an observer design, in its own coordinates.
+
+    output_std (m): std of each output's noise per sample; output_jacobian (n x m):
+    dg/dy, how output noise also enters through the injection g; input_effect (n x r):
+    dx'/du times each input noise's std (per sample); process (n x n): continuous
+    process-noise intensity Qc.
+    """
+
+    output_std: np.ndarray
+    output_jacobian: np.ndarray
+    input_effect: np.ndarray
+    process: np.ndarray
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """The predicted steady state: error std per state, residual std per output."""
+
+    state_std: np.ndarray
+    residual_std: np.ndarray
+    velocity_index: int
+    finite: bool
+
+    @property
+    def velocity_std(self) -> float:
+        """Return the predicted std [rad/s] of the velocity error."""
+        return float(self.state_std[self.velocity_index]) if self.finite else math.inf
+
+
+def process_discretised(M: np.ndarray, Qc: np.ndarray, dt: float) -> np.ndarray:
+    """Return int_0^dt exp(M s) Qc exp(M^T s) ds (Van Loan's method)."""
+    n = M.shape[0]
+    if not np.any(Qc):
+        return np.zeros((n, n))
+    V = np.zeros((2 * n, 2 * n))
+    V[:n, :n] = -M
+    V[:n, n:] = Qc
+    V[n:, n:] = M.T
+    E = expm(V * dt)
+    Q = E[n:, n:].T @ E[:n, n:]
+    return 0.5 * (Q + Q.T)
+
+
+def _scaled_lyapunov(Phi: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """Solve P = Phi P Phi^T + Q in units that make the diagonal of Q comparable."""
+    d = np.sqrt(np.maximum(np.diag(Q), 0.0))
+    floor = max(float(np.max(d)), 1e-300) * 1e-9
+    d = np.maximum(d, floor)
+    D = np.diag(1.0 / d)
+    Di = np.diag(d)
+    Phis, Qs = D @ Phi @ Di, D @ Q @ D
+    Ps = solve_discrete_lyapunov(Phis, Qs)
+    Ps = 0.5 * (Ps + Ps.T)
+    # a solve that went wrong (a nearly singular system): say so rather than trust it
+    resid = np.linalg.norm(Ps - Phis @ Ps @ Phis.T - Qs)
+    if not resid <= 1e-6 * max(np.linalg.norm(Qs), np.linalg.norm(Ps)) or \
+            np.min(np.linalg.eigvalsh(Ps)) < -1e-9 * np.max(np.abs(Ps)):
+        raise np.linalg.LinAlgError('the discrete Lyapunov equation is too ill-conditioned')
+    return Di @ Ps @ Di
+
+
+def predict(system, G: np.ndarray, dt: float, noise: NoiseInputs,
+            velocity_index: int) -> Prediction:
+    """Return the predicted steady-state error and residual of the sampled observer."""
+    G = np.asarray(G, dtype=float)
+    n, m = system.n, system.m
+    M = system.error_matrix(G)
+    Phi, Gp, Gc = (x[0] for x in foh_matrices(M, np.array([dt])))
+    if not np.all(np.isfinite(Phi)) or np.max(np.abs(np.linalg.eigvals(Phi))) >= 1.0:
+        inf = np.full(n, math.inf)
+        return Prediction(inf, np.full(m, math.inf), velocity_index, False)
+    r = noise.input_effect.shape[1]
+    N = np.hstack([G + noise.output_jacobian, noise.input_effect])
+    V = np.zeros((m + r, m + r))
+    V[:m, :m] = np.diag(np.asarray(noise.output_std, dtype=float) ** 2)
+    V[m:, m:] = np.eye(r)
+    H = (Phi @ Gc + Gp) @ N
+    Q = process_discretised(M, noise.process, dt) + H @ V @ H.T
+    if not np.any(Q):
+        zero = np.zeros(n)
+        return Prediction(zero, np.asarray(noise.output_std, dtype=float).copy(),
+                          velocity_index, True)
+    try:
+        with np.errstate(all='ignore'):
+            Pz = _scaled_lyapunov(Phi, Q)
+    except (np.linalg.LinAlgError, ValueError):
+        inf = np.full(n, math.inf)
+        return Prediction(inf, np.full(m, math.inf), velocity_index, False)
+    GcN = Gc @ N
+    Pe = Pz + GcN @ V @ GcN.T
+    S = np.hstack([np.eye(m), np.zeros((m, r))])
+    Rr = system.C @ Pz @ system.C.T + (S - system.C @ GcN) @ V @ (S - system.C @ GcN).T
+    state = np.sqrt(np.maximum(np.diag(Pe), 0.0))
+    resid = np.sqrt(np.maximum(np.diag(Rr), 0.0))
+    finite = bool(np.all(np.isfinite(state)) and np.all(np.isfinite(resid)))
+    return Prediction(state, resid, velocity_index, finite)
+
+
+def inputs_for(design, sensors, model_noise, estimate_load: Optional[bool] = None) -> NoiseInputs:
+    """Return the :class:`NoiseInputs` of a design from the declared sensor and model noise.
+
+    Output noise: encoder quantisation q / sqrt(12) and current noise, mapped into the
+    model's coordinates (:class:`~dcmotor_observer.motors.NoiseMaps`). Process noise:
+    the model's own random walks, and, with a load state, the unmodelled torque as a
+    random walk of intensity model_noise.torque_rate [N*m/sqrt(s)] (divided by J: the
+    load state is an acceleration).
+    """
+    model = design.model
+    system = design.system
+    n0 = model.system.n
+    n = system.n
+    out = np.asarray(model.noise.output_std(sensors), dtype=float)
+    jac = np.zeros((n, system.m))
+    if model.noise.output_jacobian is not None:
+        jac[:n0] = model.noise.output_jacobian(sensors)
+    eff = np.zeros((n, model.system.B.shape[1]))
+    eff[:n0] = model.noise.input_effect(sensors)
+    Q = np.zeros((n, n))
+    Q[:n0, :n0] = model.noise.process(sensors, model_noise)
+    load = design.estimate_load if estimate_load is None else estimate_load
+    if load:
+        Q[n - 1, n - 1] = (model_noise.torque_rate / model.params.J) ** 2
+    return NoiseInputs(out, jac, eff, Q)

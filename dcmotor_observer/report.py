@@ -1,0 +1,81 @@
+"""What tune, the diagnostics and replay say about a configuration, written once.
+
+* :func:`disturbance_report`: the certificate's disturbance bound, the velocity error an
+  unmodelled torque of ``observer.disturbance_torque`` can cause (docs/tuning.md);
+* :func:`noise_report`: the velocity error the declared noise predicts;
+* :func:`inconsistency`: the residual monitor's finding in words, with a hint.
+"""
+
+import math
+from typing import Dict, Optional
+
+from .contraction import Certificate
+from .estimator import MonitorSettings, MonitorState
+
+
+def disturbance_torque(config) -> float:
+    """Return the unmodelled torque [N*m] the bound is reported for.
+
+    observer.disturbance_torque, or 1 % of the motor torque at sensors.typical_current.
+    """
+    d = config['observer.disturbance_torque']
+    if d > 0:
+        return d
+    i = config.sensors.typical_current
+    m = config.motor
+    tq = m.torque(i, i)
+    return 0.01 * abs(tq) if tq else 0.01
+
+
+def disturbance_report(config, cert: Certificate) -> Dict[str, object]:
+    """Return the disturbance bound's fields (velocity errors in rad/s for the torque D)."""
+    design = config.design
+    D = disturbance_torque(config)
+    b = design.disturbance(cert)
+    out: Dict[str, object] = {'disturbance_torque [N*m]': D}
+    if design.estimate_load:
+        out['velocity_error_after_load_step [rad/s]'] = b.step_peak * D
+        text = (f'a load step of {D:.3g} N*m: velocity error up to {b.step_peak * D:.3g} rad/s '
+                f'(exact peak), decaying at the certified rate {cert.rate:.3g} 1/s; a constant '
+                'unmodelled torque leaves no steady error (the load state takes it)')
+    else:
+        out['steady_velocity_error [rad/s]'] = b.steady * D
+        text = (f'a constant unmodelled torque of {D:.3g} N*m: steady velocity error '
+                f'{b.steady * D:.3g} rad/s')
+    out['certified_velocity_error_bound [rad/s]'] = b.certified * D
+    if math.isfinite(b.certified):
+        text += (f'; any unmodelled torque |d(t)| <= {D:.3g} N*m'
+                 f'{" changing at that rate per second" if design.estimate_load else ""}: '
+                 f'velocity error <= {b.certified * D:.3g} rad/s (certified)')
+    out['disturbance_bound'] = text
+    return out
+
+
+def noise_report(config) -> Dict[str, object]:
+    """Return the noise-predicted steady velocity error and output residuals."""
+    p = config.prediction
+    out: Dict[str, object] = {'predicted_velocity_noise_std [rad/s]': p.velocity_std}
+    for name, v in zip(config.design.system.output_names, p.residual_std):
+        out[f'predicted_residual_std.{name}'] = float(v)
+    return out
+
+
+def inconsistency(state: MonitorState, settings: MonitorSettings,
+                  estimate_load: bool) -> Optional[str]:
+    """Return the monitor's finding in words (None: the residuals fit the noise)."""
+    if not state.episodes:
+        return None
+    text = (f'{state.max_output} residual up to {state.max_ratio:.3g} x its noise-predicted '
+            f'value, above {settings.ratio:g} x for {state.inconsistent_time:.3g} s '
+            f'({state.episodes} episode{"s" if state.episodes > 1 else ""}'
+            + (f', first at t = {state.first_time:.3f} s' if state.first_time is not None else '')
+            + '): the model does not fit the measurements')
+    if estimate_load:
+        text += ('; the load state cannot follow a fast-changing torque (friction at '
+                 'reversals?) or the motor data are off: run identify on a recording')
+    else:
+        if state.implied_torque:
+            text += f' (as an unmodelled torque of about {state.implied_torque:.3g} N*m)'
+        text += ('; an unmodelled torque? set observer.estimate_load: true, or run identify '
+                 'on a recording')
+    return text
