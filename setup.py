@@ -19,7 +19,7 @@ setup(
     ],
     # rclpy and the message packages come from ROS 2 (apt, or the PyPI wheels), not pip.
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib', 'mcap',
-                      'mcap-ros2-support'],
+                      'mcap-ros2-support', 'zstandard', 'lz4'],
     zip_safe=True,
     maintainer='dcmotor_observer developers',
     maintainer_email='dev@dcmotor-observer.local',

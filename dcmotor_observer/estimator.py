@@ -222,16 +222,18 @@ def plan(t: np.ndarray, valid: np.ndarray, t_last: Optional[float], limits: Limi
 class OutlierGate:
     """Replace a current far from the median of its last used values (a Hampel filter).
 
-    threshold x sigma [A]: the allowed distance; the history holds the original values
-    of the last :data:`GATE_WINDOW` used samples (so a real step passes once the window
-    has seen it) and is cleared when a new estimate starts. State-free of the model: a
-    wrong model cannot make good currents look like outliers.
+    The allowed distance is threshold x max(sigma, 1.4826 MAD of the history) [A]: the
+    history's own spread keeps a current that ramps or steps from being taken for
+    outliers. The history holds the original values of the last :data:`GATE_WINDOW` used
+    samples (so a real step passes once the window has seen it) and is cleared when a new
+    estimate starts. State-free of the model: a wrong model cannot make good currents
+    look like outliers.
     """
 
     def __init__(self, signals: Sequence[str], threshold: float, sigma: float):
         """Gate ``signals`` (the design's currents); threshold 0 or sigma 0: off."""
         self.signals = tuple(signals) if threshold > 0 and sigma > 0 else ()
-        self.limit = threshold * sigma
+        self.threshold, self.sigma = threshold, sigma
         self.history: Dict[str, deque] = {s: deque(maxlen=GATE_WINDOW) for s in self.signals}
 
     def clear(self) -> None:
@@ -253,7 +255,8 @@ class OutlierGate:
             v = sample[name]
             if len(h) >= GATE_MIN:
                 med = self._median(h)
-                if abs(v - med) > self.limit:
+                mad = 1.4826 * self._median([abs(x - med) for x in h])
+                if abs(v - med) > self.threshold * max(self.sigma, mad):
                     sample[name] = med
                     hits += 1
             h.append(v)
@@ -278,7 +281,10 @@ class OutlierGate:
             count = np.sum(np.isfinite(windows), axis=1)
             with np.errstate(all='ignore'), _quiet():
                 med = np.nanmedian(windows, axis=1) if len(windows) else np.empty(0)
-            out = (count >= GATE_MIN) & (np.abs(v - med) > self.limit)
+                mad = 1.4826 * (np.nanmedian(np.abs(windows - med[:, None]), axis=1)
+                                if len(windows) else np.empty(0))
+            out = (count >= GATE_MIN) & (np.abs(v - med) > self.threshold *
+                                         np.maximum(self.sigma, mad))
             if out.any():
                 col = np.array(sig[name], dtype=float)
                 col[rows[out]] = med[out]
@@ -663,13 +669,14 @@ class Estimator:
             steps, _ = plan(t[start:], valid[start:], t_last, self.limits)
             # runs of used samples: each 'new' starts one
             runs: List[Tuple[bool, str, List[int]]] = []
+            planned_skips: List[Tuple[int, str]] = []
             for j, st in enumerate(steps):
                 if st is None:
                     continue
                 k = start + j
                 action, label = st
                 if action == 'skip':
-                    skipped.append((k, label))
+                    planned_skips.append((k, label))
                 elif action == 'new':
                     runs.append((True, label, [k]))
                 elif runs:
@@ -697,6 +704,8 @@ class Estimator:
                 rows_out.append((states, phys))
                 index_out.append(idx)
                 self._monitor(t[idx], Y, states)
+            # the time policy's skips stand up to a restart; past it, the plan is redone
+            skipped += [sk for sk in planned_skips if restart is None or sk[0] < restart]
             if restart is None:
                 break
             start, t_last = restart, None

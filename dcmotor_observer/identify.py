@@ -38,7 +38,7 @@ import warnings
 
 import numpy as np
 from scipy.linalg import solve_discrete_are
-from scipy.optimize import minimize
+from scipy.optimize import minimize, minimize_scalar
 from scipy.signal import butter, filtfilt, lfilter, ss2tf
 
 from .motors import MotorParameters
@@ -47,6 +47,7 @@ from .noise import process_discretised
 MIN_SECONDS = 2.0
 MIN_SAMPLES = 1000
 SIGN_WIDTH = 0.5  # [rad/s]: the smooth sign tanh(omega / width) of the friction regressors
+B_FLOOR = 1e-3  # [1/s]: Bv/J is searched as log10(Bv/J + B_FLOOR), so 0 is reachable
 
 
 class IdentificationError(ValueError):
@@ -94,23 +95,31 @@ def _robust_std(x: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(x - np.median(x))))
 
 
-def encoder_quantum(position: np.ndarray) -> Tuple[float, bool]:
+def encoder_quantum(position: np.ndarray, max_divisor: int = 256) -> Tuple[float, bool]:
     """Return (quantum [rad], quantised?) of recorded positions.
 
-    The quantum is the most common spacing of the distinct recorded values; the positions
-    are quantised when they all lie on that grid (to 1e-6 of it).
+    The quantum is the largest q that divides every spacing of the distinct recorded
+    values (to 1e-3 of q): a fast motor may skip counts between samples, so the smallest
+    spacing is a multiple of the count; q is searched as that spacing over 1, 2, ... .
     """
     u = np.unique(position)
     if len(u) < 3:
         return math.nan, False
     d = np.diff(u)
-    d = d[d > 1e-15 * max(1.0, float(np.max(np.abs(u))))]
+    d = d[d > 1e-12 * max(1.0, float(np.max(np.abs(u))))]
     if len(d) == 0:
         return math.nan, False
-    q = float(np.median(d[d <= 1.5 * np.min(d)]))
-    k = (u - u[0]) / q
-    quantised = bool(np.max(np.abs(k - np.round(k))) < 1e-3)
-    return q, quantised
+    d0 = float(np.min(d))
+    span = (u - u[0])
+    for k in range(1, max_divisor + 1):
+        q = d0 / k
+        steps = span / q
+        if np.max(np.abs(steps - np.round(steps))) < 1e-3:
+            # refine q on the whole span (averages the float rounding of the positions)
+            n = np.round(steps)
+            q = float(np.dot(n, span) / max(np.dot(n, n), 1e-300))
+            return q, True
+    return d0, False
 
 
 def smoothed_velocity(t: np.ndarray, position: np.ndarray, cutoff: float = 20.0) -> np.ndarray:
@@ -124,18 +133,55 @@ def smoothed_velocity(t: np.ndarray, position: np.ndarray, cutoff: float = 20.0)
 
 def median_gate(x: np.ndarray, sigma: float, threshold: float = 5.0,
                 window: int = 7) -> Tuple[np.ndarray, int]:
-    """Replace values further than threshold * sigma from their running median (causal)."""
+    """Replace outliers by the median of their neighbours (a Hampel filter).
+
+    A value is an outlier when it is further from the median of its window than
+    threshold x max(sigma, 1.4826 MAD of the window): the window's own spread keeps a
+    ramp or a step of the signal from being taken for outliers. Offline, so the window is
+    centred (the live gate, estimator.OutlierGate, looks back only).
+    """
     if not sigma > 0 or len(x) <= window:
         return x.copy(), 0
-    pad = np.concatenate([np.full(window, np.nan), x])
-    w = np.lib.stride_tricks.sliding_window_view(pad[:-1], window)
+    h = window // 2
+    pad = np.concatenate([np.full(h, np.nan), x, np.full(h, np.nan)])
+    w = np.lib.stride_tricks.sliding_window_view(pad, window)
     with warnings.catch_warnings():
         warnings.simplefilter('ignore', RuntimeWarning)
         med = np.nanmedian(w, axis=1)
-    out = np.isfinite(med) & (np.abs(x - med) > threshold * sigma)
+        mad = 1.4826 * np.nanmedian(np.abs(w - med[:, None]), axis=1)
+    out = np.isfinite(med) & (np.abs(x - med) > threshold * np.maximum(sigma, mad))
     y = x.copy()
     y[out] = med[out]
     return y, int(out.sum())
+
+
+def filter_riccati(A: np.ndarray, C: np.ndarray, Q: np.ndarray, R: np.ndarray,
+                   tol: float = 1e-13, iterations: int = 60) -> np.ndarray:
+    """Return the stabilising P = A P A^T - A P C^T (C P C^T + R)^-1 C P A^T + Q.
+
+    By the structure-preserving doubling algorithm (Chu, Fan and Lin 2005): a handful of
+    small matrix products per doubling, quadratically convergent; scipy's
+    solve_discrete_are (a generalised Schur decomposition) takes over if it does not
+    converge.
+    """
+    n = A.shape[0]
+    Ak = A.T.copy()
+    Gk = C.T @ np.linalg.solve(R, C)
+    Hk = Q.copy()
+    eye = np.eye(n)
+    for _ in range(iterations):
+        W = np.linalg.solve(eye + Gk @ Hk, np.hstack([Ak, Gk]))
+        W1, W2 = W[:, :n], W[:, n:]
+        H_new = Hk + Ak.T @ Hk @ W1
+        Gk = Gk + Ak @ W2 @ Ak.T
+        Ak = Ak @ W1
+        done = np.linalg.norm(H_new - Hk) <= tol * max(np.linalg.norm(H_new), 1e-300)
+        Hk = H_new
+        if done and np.all(np.isfinite(Hk)):
+            return 0.5 * (Hk + Hk.T)
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore')
+        return solve_discrete_are(A.T, C.T, Q, R)
 
 
 class _Predictor:
@@ -164,9 +210,7 @@ class _Predictor:
             if np.any(c):
                 s[i] = max(s[i], math.sqrt(float(np.max(np.diag(R)))))
         D, Di = np.diag(1 / s), np.diag(s)
-        with warnings.catch_warnings():
-            warnings.simplefilter('ignore')
-            Ps = solve_discrete_are((D @ Ad @ Di).T, (C @ Di).T, D @ Qd @ D, R)
+        Ps = filter_riccati(D @ Ad @ Di, C @ Di, D @ Qd @ D, R)
         P = Di @ Ps @ Di
         self.S = C @ P @ C.T + R
         L = Ad @ P @ C.T @ np.linalg.inv(self.S)
@@ -206,10 +250,13 @@ def _nll(r: np.ndarray, S: np.ndarray) -> float:
 
 
 def _hessian_std(f, x: np.ndarray, h: float = 1e-3) -> np.ndarray:
-    """Return sqrt(diag(H^-1)) of f at x (a numerical Hessian): the parameters' std."""
+    """Return sqrt(diag(H^-1)) of f at x (a numerical Hessian): the parameters' std.
+
+    nan where the curvature does not determine a parameter (H not positive definite: a
+    flat or ill-posed direction, i.e. a poorly excited parameter).
+    """
     k = len(x)
     H = np.zeros((k, k))
-    f0 = f(x)
     for i in range(k):
         for j in range(i, k):
             ei = np.zeros(k)
@@ -218,13 +265,17 @@ def _hessian_std(f, x: np.ndarray, h: float = 1e-3) -> np.ndarray:
             ej[j] = h
             H[i, j] = H[j, i] = (f(x + ei + ej) - f(x + ei - ej) - f(x - ei + ej) +
                                  f(x - ei - ej)) / (4 * h * h)
+    out = np.full(k, math.nan)
+    if not np.all(np.isfinite(H)):
+        return out
     try:
-        cov = np.linalg.inv(H)
-        return np.sqrt(np.maximum(np.diag(cov), 0.0)) if np.all(np.isfinite(cov)) else \
-            np.full(k, math.nan)
+        w, V = np.linalg.eigh(H)
     except np.linalg.LinAlgError:
-        _ = f0
-        return np.full(k, math.nan)
+        return out
+    if w[0] <= 0:
+        return out
+    cov = (V / w) @ V.T
+    return np.sqrt(np.diag(cov))
 
 
 # --------------------------------------------------------------------------- the fit
@@ -384,8 +435,9 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
     v_scale = max(float(np.std(v_m)), 1e-12)
     tr = d.train
 
+    # searched in decades: x = log10 of (c, b + B_FLOOR, q_w, q_v, r_v)
     def model(x):
-        c, b = x[0], x[1]
+        c, b = 10.0 ** x[0], max(10.0 ** x[1] - B_FLOOR, 0.0)
         qw, qv, rv = 10.0 ** x[2], 10.0 ** x[3], 10.0 ** x[4]
         A = np.array([[0.0, 1.0, 0.0], [0.0, -b, c], [0.0, 0.0, 0.0]])
         return _Predictor(A, B, C, np.diag([0.0, qw, qv]), np.diag([d.R_theta, rv]), d.dt)
@@ -414,7 +466,7 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
         return pr, p, r, Aw
 
     def objective(x):
-        if not (x[0] > 0 and x[1] >= 0 and np.all(np.abs(x[2:]) < 18)):
+        if not np.all(np.abs(x) < 18):
             return 1e300
         out = solve(x, tr)
         if out is None:
@@ -432,13 +484,20 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
     rv0 = math.log10(max(_robust_std(np.diff(v_m, 2)) ** 2 / 6.0, 1e-18))
     qv0 = math.log10(max(v_scale ** 2, 1e-18))
     qw0 = math.log10(max((c0 * v_scale) ** 2 * d.dt, 1e-12))
-    starts = [np.array([c0 * cf, b0, qw0 + dq, qv0, rv0]) for cf in (1.0, 2.0, 4.0)
-              for b0 in (0.3, 3.0) for dq in (-2.0, 0.0)]
-    starts = sorted(starts, key=objective)[:2]  # search from the two best
-    best = min((minimize(objective, x0, method='Nelder-Mead',
-                         options={'xatol': 1e-4, 'fatol': 1e-7, 'maxiter': 1000,
-                                  'maxfev': 1000})
-                for x0 in starts), key=lambda r: r.fun)
+    # c0 is only a rough guess (least squares on noisy data is biased): first a grid over
+    # (c, b) with the noise at its rough level, then a quasi-Newton search of everything
+    # from the three best grid points
+    grid = [np.array([math.log10(c0) + k * math.log10(2.0), math.log10(b0 + B_FLOOR),
+                      qw0, qv0, rv0])
+            for k in range(-3, 9) for b0 in (0.0, 0.1, 0.5, 2.0, 10.0, 50.0)]
+    ranked = sorted(grid, key=objective)[:3]
+    runs = [minimize(objective, x0, method='L-BFGS-B',
+                     options={'maxiter': 80, 'eps': 1e-5}) for x0 in ranked]
+    best = min(runs, key=lambda r: r.fun)
+    best = minimize(objective, best.x, method='Nelder-Mead',
+                    options={'xatol': 1e-5, 'fatol': 1e-4, 'maxfev': 400,
+                             'initial_simplex': best.x + np.vstack([np.zeros(5),
+                                                                    0.02 * np.eye(5)])})
     if not best.fun < 1e299:
         raise IdentificationError('identify: no stable predictor fits the data (is the '
                                   'position really the motor\'s angle, in rad?)')
@@ -448,8 +507,9 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
         p_std = np.sqrt(np.maximum(np.diag(np.linalg.inv(Aw.T @ Aw)), 0.0))
     except np.linalg.LinAlgError:
         p_std = np.full(len(p), math.nan)
-    scale = np.maximum(np.abs(x), 1e-6)
-    x_std = _hessian_std(lambda z: objective(z * scale), x / scale, h=1e-3) * scale
+    x_std = _hessian_std(objective, x, h=1e-3)
+    c, b = 10.0 ** x[0], max(10.0 ** x[1] - B_FLOOR, 0.0)
+    ln10 = math.log(10.0)
     full = dict.fromkeys(names, math.nan)
     full_std = dict.fromkeys(names, math.nan)
     for name, v, sd in zip([n for n, u_ in zip(names, use) if u_], p, p_std):
@@ -458,10 +518,10 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
         full['f+'], full_std['f+'] = full['f-'], full_std['f-']
     if not use[1]:
         full['f-'], full_std['f-'] = full['f+'], full_std['f+']
-    out = {'c': float(x[0]), 'b': float(x[1]), 'f+': full['f+'], 'f-': full['f-'],
+    out = {'c': c, 'b': b, 'f+': full['f+'], 'f-': full['f-'],
            'qw': 10.0 ** x[2], 'qv': 10.0 ** x[3], 'rv': 10.0 ** x[4]}
-    stds = {'c': float(x_std[0]), 'b': float(x_std[1]), 'f+': full_std['f+'],
-            'f-': full_std['f-']}
+    stds = {'c': c * ln10 * float(x_std[0]), 'b': (b + B_FLOOR) * ln10 * float(x_std[1]),
+            'f+': full_std['f+'], 'f-': full_std['f-']}
     # held-out quality: innovations against their predicted size; acceleration explained
     test = solve(x, d.test)
     if test is not None:
@@ -476,7 +536,7 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
         a_t = a_s[d.test]
         v_t = filtfilt(b_, a_, v_m[d.test])
         reg_t = filtfilt(b_, a_, regress[d.test], axis=0)
-        a_m = x[0] * v_t - x[1] * d.w_smooth[d.test] - reg_t @ (-p * 0) + reg_t @ p
+        a_m = c * v_t - b * d.w_smooth[d.test] + reg_t @ p
         result.quality['acceleration_fit_held_out [%]'] = float(
             100.0 * (1.0 - np.linalg.norm(a_t - a_m) / max(np.linalg.norm(a_t - a_t.mean()),
                                                            1e-300)))
@@ -484,9 +544,36 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
     return {'values': out, 'std': stds}
 
 
-def _electrics(d: _Data, kind: str, mech: Dict[str, float],
-               result: Identification) -> Optional[Dict[str, float]]:
-    """Fit R/L, K/L, 1/L of the current equation by output error (needs the voltage)."""
+def _varying_first_order(a: np.ndarray, b: np.ndarray, x0: float = 0.0) -> np.ndarray:
+    """Return x with x_0 = x0, x_k = a_(k-1) x_(k-1) + b_(k-1), vectorised in blocks.
+
+    Within a block x_k = P_k (x_start + sum_(j<k) b_j / P_(j+1)), P the running product of
+    a; blocks are short enough that P stays well above the float range's floor.
+    """
+    n = len(a) + 1
+    x = np.empty(n)
+    x[0] = x0
+    lam = -np.log(np.maximum(a, 1e-300))
+    block = int(np.clip(30.0 / max(float(np.max(lam)), 1e-12), 1, 4096))
+    k = 0
+    while k < n - 1:
+        e = min(k + block, n - 1)
+        la = np.cumsum(lam[k:e])  # -log P at k+1 .. e
+        P = np.exp(-la)
+        x[k + 1:e + 1] = P * (x[k] + np.cumsum(b[k:e] * np.exp(la)))
+        k = e
+    return x
+
+
+def _electrics(d: _Data, kind: str, result: Identification) -> Optional[Dict[str, float]]:
+    """Fit R/L, K/L, 1/L of the current equation by output error (needs the voltage).
+
+    The current is simulated from the measured voltage (held over each sample period, as
+    a drive holds its command) and the smoothed velocity, never from the measured
+    current itself. The simulated current is linear in (K/L, 1/L) and in its initial
+    value, so for every R/L (and, for a series motor, K/L) they are solved by least
+    squares (variable projection) and only R/L (and K/L) are searched.
+    """
     if d.voltage is None:
         return None
     if kind == 'field':
@@ -494,55 +581,87 @@ def _electrics(d: _Data, kind: str, mech: Dict[str, float],
                                      'armature and series motors\' electrics')
         return None
     i_m, u, w = d.current, d.voltage, d.w_smooth
-    tr = d.train
-    i0 = float(np.median(i_m[:5]))
+    wbar = np.concatenate([0.5 * (w[:-1] + w[1:]), w[-1:]])
 
-    def simulate(theta, part):
-        alpha, beta, gamma = 10.0 ** theta
-        ii, uu, ww = i_m[part], u[part], w[part]
-        x = np.empty(len(ii))
-        x[0] = i0 if part.start == 0 else ii[0]
+    def basis(theta, part):
+        """Return the simulated-current columns [-omega part, u part, initial part]."""
+        alpha = 10.0 ** theta[0]
+        uu, ww = u[part], wbar[part]
         if kind == 'armature':
             a = math.exp(-alpha * d.dt)
-            v = (-beta * ww + gamma * uu)
-            vbar = np.concatenate([0.5 * (v[:-1] + v[1:]), v[-1:]])
-            gain = (1 - a) / alpha
-            x[1:] = lfilter([0.0, gain], [1.0, -a], vbar, zi=[a * x[0]])[0][1:] \
-                if len(x) > 1 else x[1:]
-            return x
-        for k in range(1, len(x)):  # series: i' = -(alpha + beta w) i + gamma u
-            lam = alpha + beta * 0.5 * (ww[k - 1] + ww[k])
-            a = math.exp(-lam * d.dt)
-            x[k] = a * x[k - 1] + (1 - a) / lam * gamma * 0.5 * (uu[k - 1] + uu[k])
-        return x
+            g = -math.expm1(-alpha * d.dt) / alpha
+            cols = [lfilter([0.0, g], [1.0, -a], -ww), lfilter([0.0, g], [1.0, -a], uu),
+                    a ** np.arange(len(uu))]
+            return np.column_stack(cols)
+        beta = 10.0 ** theta[1]  # series: i' = -(alpha + beta omega) i + gamma u
+        lam = alpha + beta * ww[:-1]
+        a = np.exp(-lam * d.dt)
+        g = -np.expm1(-lam * d.dt) / lam
+        x_u = _varying_first_order(a, g * uu[:-1])
+        x_0 = _varying_first_order(a, np.zeros(len(a)), 1.0)
+        return np.column_stack([x_u, x_0])
+
+    def fit(theta, part):
+        X = basis(theta, part)
+        coef, *_ = np.linalg.lstsq(X, i_m[part], rcond=None)
+        e = i_m[part] - X @ coef
+        return coef, float(np.mean(e * e))
 
     def cost(theta):
-        x = simulate(theta, tr)
-        e = i_m[tr] - x
-        return float(np.mean(e * e)) if np.all(np.isfinite(e)) else 1e300
+        if not np.all(np.abs(theta) < 8):
+            return 1e300
+        return fit(theta, d.train)[1]
 
-    # starts: time constants from 0.1 ms to 1 s, K/L from the mechanics' scale
-    starts = [np.array([math.log10(a0), 0.0, math.log10(g0)])
-              for a0 in (10.0, 300.0, 3000.0) for g0 in (1.0, 100.0)]
-    best = min((minimize(cost, x0, method='Nelder-Mead',
-                         options={'xatol': 1e-4, 'fatol': 1e-12, 'maxiter': 600})
-                for x0 in starts), key=lambda r: r.fun)
-    theta = best.x
-    alpha, beta, gamma = 10.0 ** theta
-    L = 1.0 / gamma
-    R_ = alpha * L
-    K_e = beta * L
-    resid = cost(theta)
-    std = _hessian_std(lambda th: len(i_m[tr]) * cost(th) / (2 * max(resid, 1e-300)), theta,
-                       h=1e-3)
-    # in log10 units: relative std ~ ln(10) * std
-    rel = np.log(10.0) * std
-    test = i_m[d.test] - simulate(theta, d.test)
+    if kind == 'armature':  # one nonlinear parameter: a bracketed scalar search
+        grid = np.linspace(-2.0, 6.0, 33)
+        k = int(np.argmin([cost(np.array([g])) for g in grid]))
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+        r = minimize_scalar(lambda z: cost(np.array([z])), bounds=(lo, hi), method='bounded',
+                            options={'xatol': 1e-10})
+        theta = np.array([r.x])
+    else:
+        starts = [np.array([math.log10(a0), math.log10(b0)]) for a0 in (3.0, 300.0)
+                  for b0 in (0.01, 1.0)]
+        best = min((minimize(cost, x0, method='Nelder-Mead',
+                             options={'xatol': 1e-8, 'fatol': 0.0, 'maxiter': 600})
+                    for x0 in starts), key=lambda r: r.fun)
+        theta = best.x
+    coef, resid = fit(theta, d.train)
+    alpha = 10.0 ** theta[0]
+    if kind == 'armature':
+        beta, gamma = coef[0], coef[1]
+    else:
+        beta, gamma = 10.0 ** theta[1], coef[0]
+    L = 1.0 / gamma if gamma > 0 else math.nan
+    R_, K_e = alpha * L, beta * L
+    # uncertainty: the curvature of the likelihood in (log alpha [, log beta]) and the
+    # least-squares covariance of the linear part, both for the effective number of
+    # independent residuals (output-error residuals are correlated: n (1 - rho)/(1 + rho))
+    X = basis(theta, d.train)
+    e = i_m[d.train] - X @ coef
+    rho = float(np.clip(np.dot(e[:-1], e[1:]) / max(np.dot(e, e), 1e-300), 0.0, 0.999))
+    n = len(e) * (1 - rho) / (1 + rho)
+    std_t = _hessian_std(lambda th: n * cost(th) / (2 * max(resid, 1e-300)), theta, h=1e-4)
+    try:
+        cov = resid * np.linalg.inv(X.T @ X) * len(e) / n
+        std_c = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    except np.linalg.LinAlgError:
+        std_c = np.full(X.shape[1], math.nan)
+    rel_alpha = math.log(10.0) * float(std_t[0])
+    if kind == 'armature':
+        rel_beta, rel_gamma = std_c[0] / abs(beta), std_c[1] / abs(gamma)
+    else:
+        rel_beta, rel_gamma = math.log(10.0) * float(std_t[1]), std_c[0] / abs(gamma)
+    X_t = basis(theta, d.test)
+    coef_t, _ = np.linalg.lstsq(X_t[:, -1:], i_m[d.test] - X_t[:, :-1] @ coef[:-1],
+                                rcond=None)[:2]
+    test = i_m[d.test] - X_t[:, :-1] @ coef[:-1] - X_t[:, -1:] @ coef_t
     result.quality['current_fit_held_out [%]'] = float(
         100.0 * (1.0 - np.linalg.norm(test) / max(np.linalg.norm(i_m[d.test] -
                                                                    i_m[d.test].mean()),
                                                    1e-300)))
-    return {'R': R_, 'L': L, 'K': K_e, 'rel_std': rel}
+    return {'R': R_, 'L': L, 'K': K_e,
+            'rel_std': np.array([rel_alpha, rel_beta, rel_gamma])}
 
 
 def _observer_noise(d: _Data, structure: str, c: float, b: float,
@@ -638,7 +757,7 @@ def identify(samples: Dict[str, np.ndarray], seed: MotorParameters, structure: s
             f'identify: the fitted torque gain c = {c:.3g} is not positive: the current does '
             'not drive the position the way a motor does (sign convention of the current or '
             'the position? a different joint?)')
-    elec = _electrics(d, kind, mech, result)
+    elec = _electrics(d, kind, result)
     # J: from the back-EMF constant (SI: the torque constant), or a given torque constant
     J_note = ''
     torque_const = seed.torque_constant if kind == 'armature' else seed.Laf
@@ -682,8 +801,8 @@ def identify(samples: Dict[str, np.ndarray], seed: MotorParameters, structure: s
         if e.poorly_excited:
             result.warnings.append(f'{name} = {e.value:.4g} +- {e.std:.2g} {e.unit}: poorly '
                                    'excited (std above 20 % of the value)')
-    if structure == 'auto':
-        structure = 'full' if elec is not None and kind != 'field' else 'current_filtered'
+    if structure == 'auto':  # a field motor's observer is the sensorless full model
+        structure = 'full' if elec is not None or kind == 'field' else 'current_filtered'
     noise = _observer_noise(d, structure, c, b, result)
     p = result.parameters
     p['motor.type'] = kind

@@ -253,9 +253,10 @@ class PlantSimulator:
     def step(self, t1: float, max_substep: float = 5e-5) -> np.ndarray:
         """Advance to t1 with RK4 substeps and Coulomb friction (see the module docstring).
 
-        Substeps are at most ``max_substep`` [s] and keep h * rho <= 0.25, rho the
-        spectral radius of the Jacobian of the smooth dynamics (numerical), well inside
-        RK4's stability region for the stiff electrical modes.
+        Substeps keep h * rho <= 0.25, rho the spectral radius of the Jacobian of the
+        smooth dynamics (numerical), well inside RK4's stability region for the stiff
+        electrical modes; with Coulomb friction they are also at most ``max_substep`` [s],
+        the resolution of a stop or a breakaway.
         """
         h_total = t1 - self.t
         if h_total <= 0:
@@ -267,11 +268,12 @@ class PlantSimulator:
         Jac = np.column_stack([(self._rhs(x + e, t, MZ0) - f0) / e[i]
                                for i, e in enumerate(np.diag(eps))])
         rho = float(np.max(np.abs(np.linalg.eigvals(Jac))))
-        n = max(1, int(math.ceil(h_total * rho / 0.25)), int(math.ceil(h_total / max_substep)))
-        h = h_total / n
         p = self.plant.params
-        iw = self.plant.velocity_index
         friction = p.has_coulomb_friction
+        n = max(1, int(math.ceil(h_total * rho / 0.25)),
+                int(math.ceil(h_total / max_substep)) if friction else 1)
+        h = h_total / n
+        iw = self.plant.velocity_index
         for k in range(n):
             tk = t + k * h
             MZ = float(self.load(tk))

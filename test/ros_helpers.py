@@ -12,7 +12,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from conftest import ROOT
-from dcmotor_observer.config import load_params_file
+from dcmotor_observer.paramfile import load as load_params_file
 from dcmotor_observer.nodes.conversions import SENSOR_QOS
 
 

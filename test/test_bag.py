@@ -11,7 +11,8 @@ import pytest
 from conftest import config_path, ROOT
 from dcmotor_observer.bag import BagReader, BagWriter, joint_state
 from dcmotor_observer.config import load_config
-from dcmotor_observer.replay import record, replay
+from dcmotor_observer.record import record
+from dcmotor_observer.replay import replay
 from dcmotor_observer.simulation import run_plant
 
 CTMS = config_path('ctms_pm_motor.yaml')
@@ -36,8 +37,7 @@ def test_recorded_bag_reads_back_identically_with_rosbags(bag):
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import get_typestore, Stores
     cfg = load_config(CTMS, 'simulator')
-    run = run_plant(cfg.plant(), cfg.plant_initial_state(), cfg.plant_inputs(),
-                    cfg.profile('simulator.load'), 1.5, 1e-3, cfg.sensors())
+    run = run_plant(cfg.scenario(), 1.5, 1e-3)
     from pathlib import Path
     got = {}
     with AnyReader([Path(bag)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as r:
@@ -165,7 +165,8 @@ def test_missing_topic_and_wrong_type_are_clear_errors(tmp_path):
     assert r.returncode == 2 and 'neither a bag folder nor an .mcap file' in r.stderr
 
 
-def test_unsorted_times_are_counted_and_used_in_file_order(tmp_path):
+def test_unsorted_messages_are_replayed_in_log_time_order(tmp_path):
+    """Real rosbag2 files are not in log-time order: replay sorts (bounded memory)."""
     path = tmp_path / 'unsorted'
     order = [0, 1, 2, 4, 3, 5, 6, 7, 8, 9]
     with BagWriter(str(path)) as w:
@@ -177,5 +178,5 @@ def test_unsorted_times_are_counted_and_used_in_file_order(tmp_path):
                     joint_state(ns, 'motor_joint', [0.0]), ns)
     s = replay(str(path), str(tmp_path / 'out'), CTMS, plots=False, progress=False)
     assert any('before the previous one' in w for w in s['warnings'])
-    assert s['skipped'] == {'backwards_stamp': 1}
-    assert s['samples_estimated'] == 9
+    assert s['skipped'] == {}
+    assert s['samples_estimated'] == 10

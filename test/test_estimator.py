@@ -239,8 +239,9 @@ def test_property_the_batch_equals_the_single_sample_definition(pm, n, gate, dat
     assert batch_e.counts.skipped == one_e.counts.skipped
     assert batch_e.events == one_e.events
     for j, i in enumerate(r.index):
+        scale = 1.0 + float(np.max(np.abs(r.states[j])))  # rounding of the largest state
         for k, v in r.physical.items():
-            assert np.isclose(ones[i][k], v[j], rtol=1e-9, atol=1e-9), (k, i)
+            assert np.isclose(ones[i][k], v[j], rtol=1e-9, atol=1e-9 * scale), (k, i)
 
 
 def _monitor(sigma=(1e-3,), ratio=3.0, **kw):

@@ -1,0 +1,117 @@
+"""identify: motor data and noise model from measured samples, and its bad-input cases."""
+
+from dataclasses import replace
+import math
+
+import numpy as np
+import pytest
+
+from conftest import config_path
+from dcmotor_observer.config import build, load_config
+from dcmotor_observer.identify import encoder_quantum, identify, IdentificationError, \
+    median_gate
+from dcmotor_observer.simulation import run_plant
+
+
+def _samples(name, seconds, seed=3, **changes):
+    cfg = load_config(config_path(name), observer=False)
+    if changes:
+        cfg = build(dict(cfg.values, **{k.replace('__', '.'): v for k, v in changes.items()}),
+                    observer=False)
+    run = run_plant(cfg.scenario(sensors=replace(cfg.sensors, seed=seed)), seconds, 1e-3)
+    s = {'t': run.t}
+    for k in ('position', 'armature_current', 'armature_voltage', 'field_current'):
+        if k in run.measured:
+            s[k] = run.measured[k]
+    return s, cfg.motor
+
+
+def _close(e, true, rel):
+    assert abs(e.value - true) <= rel * abs(true), (e, true)
+
+
+def test_a_servo_with_friction_and_noisy_current_without_voltage():
+    """The measured-servo case: K/J and the direction-dependent Coulomb friction come out
+    within a few per cent (tolerances: 8 % and 12 %); J follows from the seed's K."""
+    s, m = _samples('small_servo.yaml', 16.0, simulator__load__amplitude=0.0)
+    r = identify(s, m)
+    e = r.estimates
+    _close(e['K/J'], m.K / m.J, 0.08)
+    _close(e['Fc+/J'], m.Fc_pos / m.J, 0.12)
+    _close(e['Fc-/J'], m.Fc_neg / m.J, 0.12)
+    _close(e['J'], m.J, 0.08)
+    assert e['encoder quantum'].value == pytest.approx(2 * math.pi / 10000, rel=1e-6)
+    assert 0.4 < e['current noise'].value < 0.6
+    assert any('R and L: no voltage' in x for x in r.not_identified)
+    assert r.parameters['observer.model'] == 'current_filtered'
+    assert r.parameters['sensors.encoder_counts_per_rev'] == 10000
+    assert 0.8 < r.quality['position_innovation_ratio_held_out'] < 1.3
+    # the file it makes builds, contracts, and predicts a sensible error
+    cfg = build(dict(load_config(config_path('small_servo.yaml')).values, **r.parameters))
+    assert cfg.design.certificate().contracting and 0 < cfg.prediction.velocity_std < 1
+
+
+def test_a_motor_with_voltage_gives_its_electrics_and_j():
+    """CTMS with the voltage: R, L, the back-EMF constant and hence J, all within 1 %,
+    but J (its back-EMF is 0.1 % of the voltage there: 15 %)."""
+    s, m = _samples('ctms_pm_motor.yaml', 12.0)
+    r = identify(s, replace(m, K=0.0, Laf=1.0, iw=1.0))  # the seed does not know K
+    e = r.estimates
+    _close(e['K/J'], m.K / m.J, 0.01)
+    _close(e['Bv/J'], m.Bv / m.J, 0.01)
+    _close(e['R'], m.Rt, 0.01)
+    _close(e['L'], m.Lt, 0.01)
+    _close(e['J'], m.J, 0.15)
+    assert r.parameters['observer.model'] == 'full'
+    assert r.quality['current_fit_held_out [%]'] > 95
+
+
+def test_a_series_motor_with_voltage():
+    s, m = _samples('series_chiasson_mehta.yaml', 12.0, simulator__voltage__profile='square',
+                    simulator__voltage__frequency=0.5, simulator__voltage__amplitude=10.0,
+                    simulator__voltage__offset=25.0)
+    e = identify(s, m).estimates
+    _close(e['K/J'], m.Laf / m.J, 0.01)
+    _close(e['J'], m.J, 0.02)
+    _close(e['R'], m.R_total, 0.01)
+    _close(e['L'], m.L_total, 0.01)
+
+
+def test_bad_input_is_refused_with_the_reason_never_a_traceback():
+    s, m = _samples('small_servo.yaml', 4.0)
+    with pytest.raises(IdentificationError, match='too short'):
+        identify({k: v[:500] for k, v in s.items()}, m)
+    still = dict(s, position=np.full(len(s['t']), 1.25))
+    with pytest.raises(IdentificationError, match='the position hardly changes'):
+        identify(still, m)
+    with pytest.raises(IdentificationError, match='the data has no armature_current'):
+        identify({'t': s['t'], 'position': s['position']}, m)
+    with pytest.raises(IdentificationError, match='--hold-out: 0.9 must be'):
+        identify(s, m, hold_out=0.9)
+
+
+def test_a_one_way_run_and_a_flat_current_are_reported():
+    """Motion in one direction only: the other direction's friction is not identified."""
+    s, m = _samples('small_servo.yaml', 8.0, simulator__velocity__profile='constant',
+                    simulator__velocity__offset=20.0, simulator__load__amplitude=0.0)
+    r = identify(s, m)
+    assert any('hardly turned backward' in w for w in r.warnings)
+    assert any('current hardly changes' in w or 'poorly excited' in w for w in r.warnings)
+
+
+def test_encoder_quantum_from_positions_that_skip_counts():
+    q = 2 * math.pi / 4096
+    pos = np.cumsum(np.random.default_rng(0).integers(11, 14, 3000)) * q + 0.5
+    got, quantised = encoder_quantum(pos)
+    assert quantised and got == pytest.approx(q, rel=1e-9)
+    assert not encoder_quantum(np.random.default_rng(1).normal(size=3000))[1]
+
+
+def test_the_offline_gate_keeps_ramps_and_steps_and_removes_spikes():
+    t = np.arange(2000) * 1e-3
+    x = 50.0 * t + np.where(t > 1.0, 3.0, 0.0)  # a fast ramp and a step
+    x_out, n = median_gate(x, 0.01)
+    assert n == 0 and np.array_equal(x_out, x)
+    x[700] += 1.0
+    x_out, n = median_gate(x, 0.01)
+    assert n == 1 and abs(x_out[700] - 50.0 * t[700]) < 0.1
