@@ -17,6 +17,7 @@
       gains: [1000.0]               # g1 [1/s]
       sample_period: 0.001
     sensors:
+      typical_current: 6.0        # [A]: about the RMS armature current of the runs
       encoder_counts_per_rev: 4096
       current_noise_std: 0.001       # [A]
     simulator:

@@ -20,6 +20,7 @@
     io:
       joint_name: motor_joint
     sensors:
+      typical_current: 6.0        # [A]: about the RMS armature current of the runs
       encoder_counts_per_rev: 4096
       current_noise_std: 0.001      # [A]
     simulator:

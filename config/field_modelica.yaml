@@ -27,6 +27,8 @@
       # sample carries its measurement time; the field current (slow) on its own topic
       current_source: effort
     sensors:
+      typical_current: 40.0        # [A]: about the RMS armature current of the runs
+      typical_field_current: 1.0    # [A]
       encoder_counts_per_rev: 4096
       current_noise_std: 0.05       # [A]
     simulator:

@@ -24,6 +24,7 @@
       tuning: paper                 # g11 = 1000, g22 = 0
       sample_period: 0.001
     sensors:
+      typical_current: 100.0        # [A]: about the RMS armature current of the runs
       encoder_counts_per_rev: 4096
       current_noise_std: 0.05       # [A]
     simulator:

@@ -24,6 +24,7 @@
     limits:
       min_abs_current: 0.001        # [A]: ln|i| is guarded near i = 0
     sensors:
+      typical_current: 2.0        # [A]: about the RMS armature current of the runs
       encoder_counts_per_rev: 4096
       current_noise_std: 0.005       # [A]
     simulator:

@@ -449,6 +449,17 @@ class BagWriter:
         self._counts[topic] += 1
         self._times(ns, ns)
 
+    def write_raw(self, topic: str, msgtype: str, data: bytes, log_time_ns: int,
+                  qos: dict = SENSOR_QOS_PROFILE) -> None:
+        """Write one message already serialised to CDR (e.g. copied from another bag)."""
+        cid = self._channel(topic, msgtype, qos)
+        if self._pending:
+            self.flush()
+        ns = int(log_time_ns)
+        self._w.message(cid, ns, ns, self._counts[topic], bytes(data))
+        self._counts[topic] += 1
+        self._times(ns, ns)
+
     def write_columns(self, topic: str, msgtype: str, log_time_ns, *, data=None,
                       stamp_ns=None, names=(), position=None, velocity=None, effort=None,
                       frame_id: str = '', qos: dict = SENSOR_QOS_PROFILE) -> int:

@@ -17,12 +17,12 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
+from . import paramfile
 from .design import ObserverDesign
 from .errors import FieldError
 from .estimator import Limits, MonitorSettings
 from .motors import make_observer_model, make_plant, MotorParameters
 from .noise import inputs_for, predict, Prediction
-from . import paramfile
 from .profiles import Profile
 from .schema import PARAMETER_OF
 from .simulation import Drive, ModelNoise, Scenario, SensorModel

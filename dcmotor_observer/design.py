@@ -105,7 +105,7 @@ class ObserverDesign:
 
     @property
     def G(self) -> np.ndarray:
-        """Return the n x m gain matrix G (read-only)."""
+        """Return the gain matrix (n x m, read-only)."""
         return self._G
 
     @property

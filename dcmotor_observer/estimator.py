@@ -378,7 +378,7 @@ class ResidualMonitor:
         self._start = t0
 
     def new_estimate(self, t0: float) -> None:
-        """A new estimate starts at t0: averages restart after the settle time."""
+        """Restart the averages for an estimate that starts at t0 (after the settle time)."""
         self._restart(t0)
         self._above_since = None
         self._flagged = False

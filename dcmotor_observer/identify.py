@@ -427,7 +427,7 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
         if frac <= 0.02:
             result.warnings.append(f'the motor hardly turned {direction} ({100 * frac:.1f} % '
                                    f'of the time): its Coulomb friction in that direction is '
-                                   'not identified and is set equal to the other direction\'s')
+                                   "not identified and is set equal to the other direction's")
     C = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
     v_m = d.torque_input
     Y = np.column_stack([d.y, v_m])
@@ -500,7 +500,7 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
                                                                     0.02 * np.eye(5)])})
     if not best.fun < 1e299:
         raise IdentificationError('identify: no stable predictor fits the data (is the '
-                                  'position really the motor\'s angle, in rad?)')
+                                  "position really the motor's angle, in rad?)")
     x = best.x
     pr, p, r, Aw = solve(x, tr)
     try:
@@ -577,8 +577,8 @@ def _electrics(d: _Data, kind: str, result: Identification) -> Optional[Dict[str
     if d.voltage is None:
         return None
     if kind == 'field':
-        result.not_identified.append('the field motor\'s electrical data: identify fits only '
-                                     'armature and series motors\' electrics')
+        result.not_identified.append("the field motor's electrical data: identify fits only "
+                                     "armature and series motors' electrics")
         return None
     i_m, u, w = d.current, d.voltage, d.w_smooth
     wbar = np.concatenate([0.5 * (w[:-1] + w[1:]), w[-1:]])
@@ -656,10 +656,9 @@ def _electrics(d: _Data, kind: str, result: Identification) -> Optional[Dict[str
     coef_t, _ = np.linalg.lstsq(X_t[:, -1:], i_m[d.test] - X_t[:, :-1] @ coef[:-1],
                                 rcond=None)[:2]
     test = i_m[d.test] - X_t[:, :-1] @ coef[:-1] - X_t[:, -1:] @ coef_t
+    spread = max(float(np.linalg.norm(i_m[d.test] - i_m[d.test].mean())), 1e-300)
     result.quality['current_fit_held_out [%]'] = float(
-        100.0 * (1.0 - np.linalg.norm(test) / max(np.linalg.norm(i_m[d.test] -
-                                                                   i_m[d.test].mean()),
-                                                   1e-300)))
+        100.0 * (1.0 - np.linalg.norm(test) / spread))
     return {'R': R_, 'L': L, 'K': K_e,
             'rel_std': np.array([rel_alpha, rel_beta, rel_gamma])}
 
@@ -768,7 +767,7 @@ def identify(samples: Dict[str, np.ndarray], seed: MotorParameters, structure: s
     elif torque_const > 0:
         K = torque_const
         J = K / c
-        J_note = 'from the seed\'s torque constant and c'
+        J_note = "from the seed's torque constant and c"
         result.not_identified.append('the torque constant: taken from the seed file (J follows '
                                      'from it); the observer depends only on K/J, Bv/J')
     else:
@@ -776,12 +775,12 @@ def identify(samples: Dict[str, np.ndarray], seed: MotorParameters, structure: s
         K = c * J
         J_note = 'kept from the seed (no voltage and no torque constant)'
         result.not_identified.append('J: no voltage and no torque constant in the seed, so J is '
-                                     'the seed\'s and K, Bv and the friction are scaled to it; '
+                                     "the seed's and K, Bv and the friction are scaled to it; "
                                      'the observer depends only on their ratios')
     if elec is None:
         result.not_identified.append('R and L: no voltage in the data; the observer models '
                                      'current_filtered and current_fed need neither, and the '
-                                     'simulator keeps the seed\'s')
+                                     "simulator keeps the seed's")
     rel_c = sd['c'] / abs(c) if math.isfinite(sd['c']) else math.nan
     est = result.estimates
     est['K/J'] = Estimate(c, sd['c'], '1/(A*s^2)' if kind == 'armature' else 'N*m/(A^2 kg*m^2)')

@@ -12,9 +12,9 @@ import math
 import os
 from typing import Dict, Optional
 
+from . import paramfile
 from .config import build
 from .identify import identify
-from . import paramfile
 from .replay import read_samples
 from .schema import SCHEMA
 

@@ -518,13 +518,16 @@ def _field(p: MotorParameters) -> ObserverModel:
         return np.column_stack([X[:, 1] / X[:, 2], X[:, 2], X[:, 3]])
 
     def output_std(s):
-        # s1 = it/iw with both currents noisy, at it ~ iw ~ the typical current
-        return [math.sqrt(2.0) * s.current_noise_std / s.typical_current, s.current_noise_std]
+        # s1 = it/iw with both currents noisy: d s1 = (d it - s1 d iw) / iw at the typical
+        # currents it, iw
+        s1, s2 = s.typical_current / s.typical_field_current, s.typical_field_current
+        return [math.hypot(1.0, s1) * s.current_noise_std / s2, s.current_noise_std]
 
     def jacobian(s):
-        # dg/d(s1, s2) at s1 = 1, s2 = iw = typical, standstill (v1 = a1 s1 s2, v2 = b1 s2)
-        s2 = s.typical_current
-        return np.array([[-b1, (b1 - a1) / s2], [0.0, 0.0], [c1 * s2 * s2, 2.0 * c1 * s2]])
+        # dg/d(s1, s2) at the typical currents, standstill (v1 = a1 s1 s2, v2 = b1 s2)
+        s1, s2 = s.typical_current / s.typical_field_current, s.typical_field_current
+        return np.array([[-b1, (b1 - a1) * s1 / s2], [0.0, 0.0],
+                         [c1 * s2 * s2, 2.0 * c1 * s1 * s2]])
 
     g11, g22 = field_closed_form(p)
     return ObserverModel(
@@ -578,7 +581,7 @@ def _torque_per_inertia(p: MotorParameters):
     def f(u, xp):
         return k * u[0] * u[1]
     return ('armature_current', 'field_current'), f, \
-        lambda s: [k * s.typical_current, k * s.typical_current]
+        lambda s: [k * s.typical_field_current, k * s.typical_current]
 
 
 def _current_fed(p: MotorParameters) -> ObserverModel:

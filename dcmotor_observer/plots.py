@@ -12,6 +12,7 @@ import numpy as np
 
 
 def pyplot():
+    """Return matplotlib.pyplot with the headless Agg backend."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -19,6 +20,7 @@ def pyplot():
 
 
 def save(fig, path: str) -> str:
+    """Save a figure as PNG, close it, and return the path."""
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     pyplot().close(fig)

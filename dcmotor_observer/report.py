@@ -21,9 +21,8 @@ def disturbance_torque(config) -> float:
     d = config['observer.disturbance_torque']
     if d > 0:
         return d
-    i = config.sensors.typical_current
-    m = config.motor
-    tq = m.torque(i, i)
+    s = config.sensors
+    tq = config.motor.torque(s.typical_current, s.typical_field_current)
     return 0.01 * abs(tq) if tq else 0.01
 
 

@@ -68,12 +68,12 @@ def _p(name, typ, default, unit, desc, low=-INF, high=INF, choices=(), low_open=
 
 
 def _pos(name, default, unit, desc):
-    """A double that must be > 0."""
+    """Return a double parameter that must be > 0."""
     return _p(name, float, default, unit, desc, low=0.0, low_open=True)
 
 
 def _nonneg(name, default, unit, desc):
-    """A double that must be >= 0."""
+    """Return a double parameter that must be >= 0."""
     return _p(name, float, default, unit, desc, low=0.0)
 
 
@@ -158,8 +158,11 @@ SPECS = [
     _p('sensors.encoder_counts_per_rev', int, 4096, '', 'encoder resolution: quantum 2 pi / '
        'counts [rad] (0: an ideal position sensor)', low=0),
     _nonneg('sensors.current_noise_std', 0.0, 'A', 'white noise on every measured current'),
-    _pos('sensors.typical_current', 1.0, 'A', 'a typical current magnitude: linearises the '
-         'noise of ln|i| (series), it/iw (field) and of the torque (current_filtered)'),
+    _pos('sensors.typical_current', 1.0, 'A', 'a typical armature current magnitude: '
+         'linearises the noise of ln|i| (series), it/iw (field) and of the torque '
+         '(current_filtered); 1 % of the torque at it is the default disturbance'),
+    _pos('sensors.typical_field_current', 1.0, 'A', 'field motor: a typical field current '
+         '(the noise of it/iw)'),
     _p('sensors.current_outlier_probability', float, 0.0, '', 'simulator: chance that a '
        'current sample carries an outlier', low=0.0, high=1.0),
     _nonneg('sensors.current_outlier_std', 0.0, 'A', 'simulator: standard deviation of an '
@@ -307,6 +310,7 @@ PARAMETER_OF: Dict[str, str] = {
     'SensorModel.encoder_counts_per_rev': 'sensors.encoder_counts_per_rev',
     'SensorModel.current_noise_std': 'sensors.current_noise_std',
     'SensorModel.typical_current': 'sensors.typical_current',
+    'SensorModel.typical_field_current': 'sensors.typical_field_current',
     'SensorModel.outlier_probability': 'sensors.current_outlier_probability',
     'SensorModel.outlier_std': 'sensors.current_outlier_std',
     'SensorModel.seed': 'simulator.seed',

@@ -43,8 +43,8 @@ class SensorModel:
 
     current_noise_std [A]: white noise on every current; outlier_probability, outlier_std
     [A]: a sample's current gets an extra N(0, outlier_std) with that probability;
-    typical_current [A]: the operating point for noise linearisations; seed: of the noise
-    generator (a run is reproducible).
+    typical_current, typical_field_current [A]: the operating point for noise
+    linearisations; seed: of the noise generator (a run is reproducible).
     """
 
     encoder_counts_per_rev: int = 0
@@ -53,6 +53,7 @@ class SensorModel:
     typical_current: float = 1.0
     outlier_probability: float = 0.0
     outlier_std: float = 0.0
+    typical_field_current: float = 1.0
 
     def __post_init__(self):
         """Check the values."""
@@ -63,9 +64,10 @@ class SensorModel:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise FieldError(f'SensorModel.{name}', v, 'must be a finite number >= 0')
-        if not (isinstance(self.typical_current, (int, float)) and self.typical_current > 0
-                and math.isfinite(self.typical_current)):
-            raise FieldError('SensorModel.typical_current', self.typical_current, 'must be > 0')
+        for name in ('typical_current', 'typical_field_current'):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
+                raise FieldError(f'SensorModel.{name}', v, 'must be > 0')
         if not 0.0 <= self.outlier_probability <= 1.0:
             raise FieldError('SensorModel.outlier_probability', self.outlier_probability,
                              'must be in [0, 1]')
@@ -153,10 +155,10 @@ class PlantSimulator:
         """Start the plant at state x0 at time t0 [s]."""
         if drive.mode != 'voltage' and plant.params.kind != 'armature':
             raise FieldError('Drive.mode', drive.mode,
-                             'needs motor.type armature (a series motor\'s torque does not '
+                             "needs motor.type armature (a series motor's torque does not "
                              'change sign with its current; a field motor is field controlled)')
-        missing = [n for n in plant.input_names if n not in inputs] if drive.mode == 'voltage' \
-            else []
+        missing = [n for n in plant.input_names if n not in inputs] \
+            if drive.mode == 'voltage' else []
         if missing:
             raise ValueError(f'simulator: no profile for input(s) {", ".join(missing)}')
         self.plant = plant
@@ -235,8 +237,8 @@ class PlantSimulator:
             err = float(d.reference(t)) - w_meas
             self._integral = float(np.clip(self._integral + ki * err * dt, -d.max_current,
                                            d.max_current))
-            self.current_reference = float(np.clip(kp * err + self._integral,
-                                                    -d.max_current, d.max_current))
+            self.current_reference = float(np.clip(kp * err + self._integral, -d.max_current,
+                                                   d.max_current))
 
     def _rhs(self, x: np.ndarray, t: float, MZ: float) -> np.ndarray:
         """Return x' for the drive: voltages as inputs, or the current loop."""

@@ -160,4 +160,3 @@ class OutputInjectionSystem:
             state_names=self.state_names + ('load_accel',),
             output_names=self.output_names, input_names=self.input_names,
             state_units=units)
-

@@ -153,7 +153,7 @@ def _refine(design: ObserverDesign, G0: np.ndarray, dt: float, noise: NoiseInput
 
 
 def _simplex(k: int) -> np.ndarray:
-    """A deterministic start simplex: each gain scaled by 0.7 in turn."""
+    """Return a deterministic start simplex: each gain scaled by 0.7 in turn."""
     S = np.zeros((k + 1, k))
     for i in range(k):
         S[i + 1, i] = -0.3

@@ -15,7 +15,7 @@ CONFIG = os.path.join(ROOT, 'config')
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-os.environ.setdefault('ROS_DOMAIN_ID', str(60 + os.getpid() % 40))
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 os.environ.setdefault('MPLBACKEND', 'Agg')
 
@@ -37,8 +37,10 @@ def ros(request):
     """An rclpy context and executor of this test's own, in a DDS domain of its own."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    # one domain per test (and per pytest process): parallel runs never meet
-    os.environ['ROS_DOMAIN_ID'] = str(100 + (os.getpid() + hash(request.node.name)) % 100)
+    # one domain per test (and per pytest process): parallel runs never meet. Domains stay
+    # in 1..100: Fast DDS takes ports 7400 + 250 * domain + ..., and above domain 101 they
+    # fall into Linux's ephemeral port range, where another socket can hold them.
+    os.environ['ROS_DOMAIN_ID'] = str(1 + (os.getpid() + hash(request.node.name)) % 100)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     rclpy.init()
     ex = SingleThreadedExecutor()

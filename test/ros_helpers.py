@@ -12,8 +12,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from conftest import ROOT
-from dcmotor_observer.paramfile import load as load_params_file
 from dcmotor_observer.nodes.conversions import SENSOR_QOS
+from dcmotor_observer.paramfile import load as load_params_file
 
 
 def overrides(config: str, **extra) -> List[Parameter]:
@@ -52,6 +52,21 @@ class NodeProcess:
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True,
                                      env=dict(os.environ))
+        self._seen: List[str] = []
+
+    def wait_for_line(self, text: str, timeout: float) -> bool:
+        """Read the output until a line contains text (kept for stop()); False on timeout."""
+        import selectors
+        sel = selectors.DefaultSelector()
+        sel.register(self.proc.stdout, selectors.EVENT_READ)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and self.proc.poll() is None:
+            if sel.select(timeout=0.1):
+                line = self.proc.stdout.readline()
+                self._seen.append(line)
+                if text in line:
+                    return True
+        return False
 
     def stop(self) -> str:
         """Stop with SIGINT (as Ctrl-C does) and return everything it printed."""
@@ -62,7 +77,7 @@ class NodeProcess:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             out, _ = self.proc.communicate()
-        return out
+        return ''.join(self._seen) + out
 
 
 def wait_for_service(client, executor, timeout=20.0) -> bool:
@@ -88,3 +103,22 @@ def driver(executor, topics) -> dict:
     assert spin_until(executor, lambda: all(p.get_subscription_count() for p in
                                             pubs.values()), 20.0), 'no subscriber matched'
     return pubs
+
+
+class Busy:
+    """Processes that keep the CPU busy (a loaded machine), as a context manager."""
+
+    def __init__(self, n: int = 2):
+        """Start n busy processes."""
+        self.procs = [subprocess.Popen([sys.executable, '-c', 'while True: pass'])
+                      for _ in range(n)]
+
+    def __enter__(self):
+        """Return the load."""
+        return self
+
+    def __exit__(self, *exc):
+        """Stop the load."""
+        for p in self.procs:
+            p.kill()
+            p.wait()

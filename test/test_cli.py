@@ -30,8 +30,8 @@ def test_tune_json_has_the_documented_keys():
     assert np.allclose(np.array(out['error_matrix']), A - G @ C)
     assert out['contracting'] is True and out['motor'] == 'armature'
     assert out['log_norm'] == pytest.approx(-2.0)
-    # 1 % of K * 1 A = 1e-4 N*m; the steady error of a constant torque, under the bound
-    assert out['disturbance_torque [N*m]'] == pytest.approx(1e-4)
+    # 1 % of K * 6 A (sensors.typical_current) = 6e-4 N*m; its steady error, under the bound
+    assert out['disturbance_torque [N*m]'] == pytest.approx(6e-4)
     assert 0 < out['steady_velocity_error [rad/s]'] <= \
         out['certified_velocity_error_bound [rad/s]']
 

@@ -281,8 +281,8 @@ def test_property_the_batch_monitor_equals_the_per_sample_monitor(n, chunks, lev
     ({'observer.model': 'current_fed', 'observer.tuning': 'auto',
       'observer.estimate_load': False}, False),
     ({}, False)])  # the shipped design: current_filtered, load state, auto
-def test_the_monitor_is_quiet_on_a_nominal_run_and_warns_on_unmodelled_friction(observer,
-                                                                                 far_off):
+def test_the_monitor_is_quiet_on_a_nominal_run_and_warns_on_unmodelled_friction(
+        observer, far_off):
     """The servo without friction (within the noise model): no episode. With Coulomb
     friction the observer does not know: whenever the error is over 10 x the
     noise-predicted one, the monitor must have found an inconsistency."""

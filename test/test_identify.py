@@ -8,7 +8,7 @@ import pytest
 
 from conftest import config_path
 from dcmotor_observer.config import build, load_config
-from dcmotor_observer.identify import encoder_quantum, identify, IdentificationError, \
+from dcmotor_observer.identify import encoder_quantum, IdentificationError, identify, \
     median_gate
 from dcmotor_observer.simulation import run_plant
 

@@ -204,11 +204,23 @@ def test_parameter_changes_through_the_real_services(ros):
     assert wait_for_service(set_one, ros) and wait_for_service(set_atomic, ros)
     assert spin_until(ros, lambda: len(lis.estimate) > 300, 20.0)
 
-    # gains alone while tuning is 'paper': rejected, the reason names the rule
+    # gains alone while tuning is 'paper': accepted but ignored (the paper's gains stay)
     r = call(set_one, SetParameters.Request(parameters=[_msg('observer.gains', [-5.0, 0.0])]),
              ros)
-    assert not r.results[0].successful
-    assert "observer.tuning is 'paper'" in r.results[0].reason
+    assert r.results[0].successful, r.results[0].reason
+    assert obs.estimator.design.gains == (1000.0, 0.0)
+    # tuning alone to manual: accepted, and it keeps the gains in use (written back)
+    call(set_one, SetParameters.Request(parameters=[_msg('observer.gains', [])]), ros)
+    r = call(set_one, SetParameters.Request(parameters=[_msg('observer.tuning', 'manual')]),
+             ros)
+    assert r.results[0].successful, r.results[0].reason
+    assert obs.estimator.design.gains == (1000.0, 0.0)
+    assert spin_until(ros, lambda: list(obs.get_parameter('observer.gains').value) ==
+                      [1000.0, 0.0], 5.0)
+    # and back to paper alone, with those manual gains still set: accepted
+    r = call(set_one, SetParameters.Request(parameters=[_msg('observer.tuning', 'paper')]),
+             ros)
+    assert r.results[0].successful, r.results[0].reason
     # tuning and gains together, atomically, but gains that do not contract: rejected,
     # saying which condition failed and by how much; the node keeps its old values
     r = call(set_atomic, SetParametersAtomically.Request(parameters=[

@@ -51,6 +51,7 @@ class PlayerNode(Node):
             if cfg['player.publish_clock'] else None
         self._pubs = {}
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._said_waiting = False
         self._start()
         self.published = 0
         self.loops = 0
@@ -81,6 +82,10 @@ class PlayerNode(Node):
             self._publisher(self._next)
             if self.wait and not any(p and p.get_subscription_count()
                                      for p in self._pubs.values()):
+                if not self._said_waiting:
+                    self._said_waiting = True
+                    self.get_logger().info("waiting for a subscriber of the bag's topics "
+                                           '(player.wait_for_subscriber)')
                 return
             self._t0_wall = self._steady.now().nanoseconds
         now = self._steady.now().nanoseconds

@@ -107,6 +107,10 @@ def run(node_factory: Callable, argv: Optional[list] = None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        # and from here on a signal is ignored: at exit Python puts its own handlers back
+        # to the default, under which a late Ctrl-C would kill the process (status -2)
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
     return status
 
 

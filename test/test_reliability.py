@@ -1,0 +1,220 @@
+"""Reliability of the nodes as users run them: stops under load, parameters, topics.
+
+Each test here failed before its fix (issue "Reliability"): Ctrl-C crashing the nodes on
+a busy machine, parameters without a value (``ros2 param dump`` printed ``{}``),
+runtime motor parameters the simulator accepted and ignored, misspelt parameters that
+started silently, estimate topics advertised for models that never publish them, a
+player that never exited.
+"""
+
+import os
+import random
+import signal
+import time
+
+import numpy as np
+import pytest
+from rcl_interfaces.srv import GetParameters, ListParameters
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+from conftest import config_path, ROOT
+from dcmotor_observer import paramfile
+from dcmotor_observer.nodes.conversions import SENSOR_QOS
+from dcmotor_observer.nodes.observer_node import ObserverNode
+from dcmotor_observer.nodes.simulator_node import SimulatorNode
+from ros_helpers import Busy, call, NodeProcess, overrides, spin_until, wait_for_service
+
+pytestmark = pytest.mark.ros
+CTMS = os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml')
+
+
+@pytest.mark.parametrize('module', ['simulator_node', 'observer_node'])
+def test_sigint_at_any_moment_under_load_exits_0_without_a_traceback(ros, module):
+    """One or two SIGINTs, at random moments, on a busy machine: exit 0, no traceback."""
+    rng = random.Random(7)
+    with Busy(2):
+        for k in range(4):
+            p = NodeProcess(module, '--params-file', CTMS,
+                            '-p', 'simulator.wait_for_subscriber:=false')
+            assert p.wait_for_line('[INFO]', 60.0), 'the node did not start'
+            time.sleep(rng.uniform(0.0, 1.0))  # mid-run: the simulator publishes at 1 kHz
+            p.proc.send_signal(signal.SIGINT)
+            if k % 2:
+                time.sleep(rng.uniform(0.0, 0.05))
+                if p.proc.poll() is None:
+                    p.proc.send_signal(signal.SIGINT)  # impatient users press twice
+            out = p.stop()
+            assert p.proc.returncode == 0, out
+            assert 'Traceback' not in out and 'RCLError' not in out, out
+
+
+def test_sigterm_as_launch_sends_it_also_exits_0(ros):
+    p = NodeProcess('observer_node', '--params-file', CTMS)
+    time.sleep(2.0)
+    p.proc.send_signal(signal.SIGTERM)
+    out = p.stop()
+    assert p.proc.returncode == 0 and 'Traceback' not in out, out
+
+
+def _all_parameters(client_node, target, ros):
+    lst = client_node.create_client(ListParameters, f'/{target}/list_parameters')
+    get = client_node.create_client(GetParameters, f'/{target}/get_parameters')
+    assert wait_for_service(lst, ros) and wait_for_service(get, ros)
+    names = list(call(lst, ListParameters.Request(), ros).result.names)
+    values = call(get, GetParameters.Request(names=names), ros).values
+    return names, values
+
+
+def test_every_listed_parameter_has_a_value_and_a_dump_loads_back(ros, tmp_path):
+    """As ros2 param dump does: list, get all at once; write the file; a fresh node
+    started from it has the same parameters."""
+    from rclpy.parameter import parameter_value_to_python
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    client = Node('test_dump_client')
+    for n in (obs, client):
+        ros.add_node(n)
+    names, values = _all_parameters(client, 'observer', ros)
+    assert len(values) == len(names)  # an unset parameter made the whole answer empty
+    got = dict(zip(names, (parameter_value_to_python(v) for v in values)))
+    for name in ('observer.gains', 'observer.gain_matrix', 'observer.norm_weights'):
+        assert name in got and list(got[name]) == []
+    dumped = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in got.items()
+              if k in paramfile.SCHEMA}
+    path = tmp_path / 'dump.yaml'
+    path.write_text(paramfile.dump_values(dumped, section='/observer'))
+    fresh = NodeProcess('observer_node', '--params-file', str(path))
+    try:
+        time.sleep(0.5)
+        names2, values2 = _all_parameters(client, 'observer', ros)
+    finally:
+        out = fresh.stop()
+    got2 = dict(zip(names2, (parameter_value_to_python(v) for v in values2)))
+    for k, v in dumped.items():
+        assert (list(got2[k]) if isinstance(got2[k], (list, tuple)) else got2[k]) == v, k
+    assert 'Traceback' not in out
+    for n in (obs, client):
+        n.destroy_node()
+
+
+def test_the_simulator_applies_motor_changes_at_runtime_and_refuses_read_only_ones(ros):
+    """A rotor 100 x heavier accelerates 100 x more slowly: true_state shows the change
+    (against the same simulation in the core without it)."""
+    from dcmotor_observer.config import build
+    from dcmotor_observer.simulation import PlantSimulator
+    changes = dict(simulator__voltage__profile='constant', simulator__voltage__offset=12.0,
+                   simulator__initial_velocity=0.0, simulator__wait_for_subscriber=False,
+                   simulator__wait_for_truth_subscriber=True)
+    sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml', **changes))
+    truth = []
+    lis = Node('test_truth')
+    lis.create_subscription(JointState, 'true_state', lambda m: truth.append(m.velocity[0]),
+                            SENSOR_QOS)
+    for n in (sim, lis):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: len(truth) > 100, 20.0)
+    r = sim.set_parameters([Parameter('motor.inertia', value=1.0)])[0]
+    assert r.successful, r.reason
+    n0 = len(truth)
+    assert spin_until(ros, lambda: len(truth) > n0 + 200, 20.0)
+    cfg = build(paramfile.load(CTMS) | {k.replace('__', '.'): v for k, v in changes.items()},
+                observer=False)
+    sc = cfg.scenario()
+    rep = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, drive=sc.drive)
+    same = [rep.x[-1]] + [rep.step(k / 1000.0)[-1] for k in range(1, n0 + 200)]
+    assert np.allclose(truth[:n0 - 5], same[:n0 - 5], rtol=1e-9, atol=1e-12)  # before
+    slow = np.abs(np.diff(truth[n0 + 20:n0 + 200]))
+    fast = np.abs(np.diff(same[n0 + 20:n0 + 200]))
+    assert np.max(slow / fast) < 0.05  # J: 0.01 -> 1 kg*m^2
+    r = sim.set_parameters([Parameter('simulator.rate', value=10.0)])[0]
+    assert not r.successful and 'read-only' in r.reason
+    r = sim.set_parameters([Parameter('motor.inertia', value=-1.0)])[0]
+    assert not r.successful and 'motor.inertia' in r.reason
+    for n in (sim, lis):
+        n.destroy_node()
+
+
+def test_a_misspelt_parameter_in_the_file_is_warned_with_the_closest_name(ros, tmp_path):
+    path = tmp_path / 'typo.yaml'
+    path.write_text(open(CTMS).read().replace('viscous_friction', 'viscous_fricton'))
+    p = NodeProcess('observer_node', '--params-file', str(path))
+    time.sleep(3.0)
+    out = p.stop()
+    assert 'motor.viscous_fricton: unknown parameter, ignored; did you mean ' \
+           'motor.viscous_friction?' in out, out
+
+
+def test_only_the_estimates_a_model_has_are_advertised(ros):
+    ctms = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    topics = {name for name, _ in ctms.get_publisher_names_and_types_by_node(
+        'observer', '/')}
+    ros.add_node(ctms)
+    spin_until(ros, lambda: False, 0.5)
+    topics = {name for name, _ in ctms.get_publisher_names_and_types_by_node('observer', '/')}
+    assert '/estimate/armature_current' in topics
+    assert '/estimate/field_current' not in topics and '/estimate/load_torque' not in topics
+    ctms.destroy_node()
+
+
+def test_the_player_exits_0_once_the_bag_is_played(ros, tmp_path):
+    from dcmotor_observer.record import record
+    bag = str(tmp_path / 'bag')
+    record(CTMS, 0.3, bag)
+    p = NodeProcess('player_node', '-p', f'player.bag:={bag}',
+                    '-p', 'player.wait_for_subscriber:=false')
+    try:
+        p.proc.wait(timeout=30)
+    finally:
+        out = p.stop()
+    assert p.proc.returncode == 0 and 'played' in out and 'Traceback' not in out, out
+
+
+def test_a_player_waiting_for_a_subscriber_says_so(ros, tmp_path):
+    from dcmotor_observer.record import record
+    bag = str(tmp_path / 'bag')
+    record(CTMS, 0.2, bag)
+    p = NodeProcess('player_node', '-p', f'player.bag:={bag}')
+    time.sleep(3.0)
+    out = p.stop()
+    assert 'waiting for a subscriber' in out and p.proc.returncode == 0, out
+
+
+def test_the_demo_of_the_sensorless_field_motor_matches_every_estimate(ros, tmp_path):
+    """It failed always: its Float64 trigger was stamped by the node clock. Now the
+    armature current comes stamped in the JointState's effort. --out from the caller."""
+    import subprocess
+    import sys
+    old = tmp_path / 'out' / 'demo.png'
+    old.parent.mkdir()
+    old.write_bytes(b'stale')
+    p = subprocess.run([sys.executable, '-m', 'dcmotor_observer.nodes.demo', '--config',
+                        'field_modelica', '--duration', '1.0', '--out', 'out'],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=240,
+                       env=dict(os.environ))
+    assert p.returncode == 0, p.stdout + p.stderr
+    lines = dict((k.strip(), v) for k, v in (ln.split(': ', 1) for ln in p.stdout.splitlines()
+                                             if ': ' in ln))
+    assert int(lines['samples_estimated'].strip()) >= 990
+    assert (tmp_path / 'out' / 'demo.png').read_bytes()[:4] == b'\x89PNG'
+
+
+def test_replay_without_a_config_says_which_it_used_and_warns_when_it_does_not_fit(
+        tmp_path):
+    """A CTMS bag without a stored parameter file, replayed with the series motor's file:
+    the summary names the file and the monitor says the model does not fit."""
+    from dcmotor_observer.bag import BagReader, BagWriter
+    from dcmotor_observer.record import record
+    from dcmotor_observer.replay import replay
+    bag = str(tmp_path / 'ctms')
+    record(CTMS, 2.0, bag)
+    bare = str(tmp_path / 'bare')  # the same messages, no parameter file stored
+    with BagWriter(bare) as w:
+        for m in BagReader(bag).messages():
+            w.write_raw(m.topic, m.msgtype, m.data, m.log_time)
+    s = replay(bare, str(tmp_path / 'o1'), plots=False, progress=False)
+    assert 'the shipped default' in s['config']
+    s = replay(bare, str(tmp_path / 'o2'), config_path('series_chiasson_mehta.yaml'),
+               plots=False, progress=False)
+    assert s['config'].endswith('series_chiasson_mehta.yaml')
+    assert any('does not fit the measurements' in w for w in s['warnings']), s['warnings']
