@@ -86,7 +86,10 @@ def values(node: Node, node_params: NodeParams) -> Dict[str, Any]:
     out: Dict[str, Any] = {}
     for name, spec in SCHEMA.items():
         if node_params.declares(name) and not spec.alias_of:
-            out[name] = as_python(node.get_parameter(name))
+            v = as_python(node.get_parameter(name))
+            # rcl reads an empty list in a file ('gains: []', as ros2 param dump writes
+            # it) as a parameter without a value: for a list that means the empty list
+            out[name] = [] if v is None and spec.type is list else v
     given = overrides(node)
     for old in ALIASES:
         if old in given:
