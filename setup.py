@@ -1,15 +1,23 @@
-"""ament_python package dcmotor_observer (also installable with pip into a venv)."""
+"""ament_python package dcmotor_observer (also installable with pip into a venv).
+
+package.xml is the source of truth for the name, version, description, maintainer and
+licence (rosdep and colcon read it); this file reads them from there. rclpy and the
+message packages come from ROS 2 (apt, or the PyPI wheels), not from install_requires.
+"""
 
 from glob import glob
 import os
+import xml.etree.ElementTree as ET
 
 from setuptools import find_packages, setup
 
-package_name = 'dcmotor_observer'
+HERE = os.path.dirname(os.path.abspath(__file__))
+_xml = ET.parse(os.path.join(HERE, 'package.xml')).getroot()
+package_name = _xml.findtext('name')
 
 setup(
     name=package_name,
-    version='0.1.0',
+    version=_xml.findtext('version'),
     packages=find_packages(exclude=['test']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
@@ -17,16 +25,15 @@ setup(
         (os.path.join('share', package_name, 'config'), glob('config/*.yaml')),
         (os.path.join('share', package_name, 'launch'), glob('launch/*.launch.py')),
     ],
-    # rclpy and the message packages come from ROS 2 (apt, or the PyPI wheels), not pip.
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib', 'mcap',
                       'mcap-ros2-support', 'zstandard', 'lz4'],
     zip_safe=True,
-    maintainer='dcmotor_observer developers',
-    maintainer_email='dev@dcmotor-observer.local',
-    description='Contraction-tuned output-injection velocity observers for DC motors',
-    license='Apache-2.0',
+    maintainer=_xml.find('maintainer').text,
+    maintainer_email=_xml.find('maintainer').get('email'),
+    description=' '.join(_xml.findtext('description').split()),
+    license=_xml.findtext('license'),
     extras_require={'test': ['pytest', 'hypothesis', 'rosbags', 'flake8', 'flake8-quotes',
-                             'pydocstyle', 'control', 'filterpy']},
+                             'flake8-import-order', 'pydocstyle', 'control', 'filterpy']},
     entry_points={
         'console_scripts': [
             'observer = dcmotor_observer.nodes.observer_node:main',

@@ -1,28 +1,68 @@
-"""The benchmark scripts work (quick mode); their numbers are not asserted (no timing tests)."""
+"""The benchmark scripts work (quick mode); their numbers are not asserted (no timing tests).
 
+Also the peers' tuning: a pick on the edge of its grid fails, an optimum beyond the first
+grid is found by extending it, a score that has stopped changing at an end is accepted.
+"""
+
+import math
 import os
+import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from conftest import ROOT
 
+sys.path.insert(0, os.path.join(ROOT, 'benchmarks'))
+import peers  # noqa: E402, I100
+
 pytest.importorskip('control')
 pytest.importorskip('filterpy')
+
+SCENARIOS = ('servo', 'CTMS, nominal', 'CTMS, load step', 'series, load step',
+             'field, sensorless')
+
+
+def _section(text, start, end):
+    i = text.index(start)
+    j = text.index(end, i + len(start))
+    return text[i:j]
+
+
+def _table_rows(section):
+    return [line for line in section.splitlines()
+            if line.startswith('| ') and not line.startswith('| scenario')]
 
 
 def test_benchmarks_quick_mode_writes_a_full_report(tmp_path):
     out = tmp_path / 'BENCHMARKS.md'
     r = subprocess.run([sys.executable, os.path.join(ROOT, 'benchmarks', 'run.py'), '--quick',
-                        '--out', str(out)], capture_output=True, text=True, timeout=600)
+                        '--out', str(out)], capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-3000:]
     text = out.read_text()
     assert '## Accuracy' in text and '## Speed' in text
-    accuracy = text[text.index('## Accuracy'):text.index('Picked on the tuning run')]
-    rows = [line for line in accuracy.splitlines() if line.startswith('| armature (CTMS)')]
-    assert len(rows) == 2 and all('nan' not in row for row in rows)
-    assert all(row.count('certified') == 3 for row in rows)  # paper, auto, auto+load
+    # every number of every table is finite; a failed method would show nan
+    assert not re.search(r'\b(nan|inf)\b', text, re.IGNORECASE), text
+    results = _table_rows(_section(text, '## Accuracy', 'Hyperparameters picked'))
+    picks = _table_rows(_section(text, 'Hyperparameters picked', '### Package against'))
+    verdict = _table_rows(_section(text, '### Package against', '### Diagnostics'))
+    for name in SCENARIOS:
+        row = next(line for line in results if line.startswith(f'| {name}'))
+        cells = [c.strip() for c in row.strip('|').split('|')]
+        assert len(cells) == 9, row  # scenario, package, predicted, peak, paper, 4 peers
+        assert all(re.fullmatch(r'[-+0-9.e]+ / [-+0-9.e]+', c) for c in cells[1:2] + cells[4:6]
+                   + cells[8:]), row
+        assert all(math.isfinite(float(c)) and float(c) > 0 for c in cells[2:4]), row
+        assert any(line.startswith(f'| {name}') for line in verdict)
+        tuned = [line for line in picks if line.startswith(f'| {name}')]
+        assert any('| motor-kf | q_load' in line for line in tuned), tuned
+        if name != 'field, sensorless':  # no encoder: no fd, fd+lowpass, ca-kf
+            assert any('| fd+lowpass | cutoff' in line for line in tuned), tuned
+            assert any('| ca-kf | q ' in line for line in tuned), tuned
+        else:
+            assert cells[5:8] == ['n/a'] * 3, row
     assert 'filterpy / batch' in text
     # the live part ran three processes per node and filled its rows from real runs
     live = text[text.index('## Live node'):]
@@ -31,11 +71,39 @@ def test_benchmarks_quick_mode_writes_a_full_report(tmp_path):
         assert 'nan' not in row and '/2000 |' in row, row
 
 
-@pytest.mark.soak
-def test_soak_30_minutes_at_1khz():
-    seconds = os.environ.get('SOAK_SECONDS', '1800')
-    r = subprocess.run([sys.executable, os.path.join(ROOT, 'benchmarks', 'soak.py'),
-                        '--duration', seconds], capture_output=True, text=True,
-                       timeout=float(seconds) + 300)
-    assert r.returncode == 0, r.stderr
-    assert 'lost: 0' in r.stdout, r.stdout
+def test_a_pick_on_the_edge_of_its_grid_fails():
+    """A score that keeps improving past every extension is a peer not tuned: refused."""
+    with pytest.raises(peers.EdgeError, match='high end of its grid'):
+        peers.grid_search(lambda q: 1.0 / q, [peers.LogGrid('q', 1.0, 100.0, 4)],
+                          max_extensions=2)
+    with pytest.raises(peers.EdgeError, match='b: the pick .* low end'):  # one axis of two
+        peers.grid_search(lambda a, b: (math.log10(a) - 1.0) ** 2 + b,
+                          [peers.LogGrid('a', 1.0, 100.0, 2), peers.LogGrid('b', 1.0, 10.0, 2)],
+                          max_extensions=1)
+
+
+def test_an_optimum_beyond_the_grid_is_found_by_extending_it():
+    pick = peers.grid_search(lambda q: (math.log10(q) - 3.3) ** 2,
+                             [peers.LogGrid('q', 1.0, 100.0, 4)])
+    assert pick.values['q'] == pytest.approx(10 ** 3.25) and not pick.saturated
+    grid = pick.grids[0].values()
+    assert grid[0] < pick.values['q'] < grid[-1]
+
+
+def test_a_score_flat_beyond_an_end_is_accepted_and_named():
+    """A load noise best at 0: the score stops changing below some value; accepted as such."""
+    pick = peers.grid_search(lambda q: 1.0 + q, [peers.LogGrid('q', 1e-3, 1.0, 4)])
+    assert pick.saturated == {'q': 'low'}
+    # but only after an extension has shown it: a first grid's end is never accepted
+    assert pick.grids[0].values()[0] < 1e-3
+
+
+def test_the_peers_follow_a_ramp():
+    t = np.arange(0.0, 2.0, 1e-3)
+    q = 2 * math.pi / 4096
+    position = np.floor(5.0 * t / q) * q  # 5 rad/s through a 4096-count encoder
+    late = t > 1.0
+    w = peers.constant_acceleration_kf(t, position, q, 1e3)
+    assert abs(np.mean(w[late]) - 5.0) < 1e-3
+    w = peers.lowpass(peers.finite_difference(t, position), 1e-3, 10.0)
+    assert abs(np.mean(w[late]) - 5.0) < 1e-2

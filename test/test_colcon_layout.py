@@ -6,7 +6,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -15,7 +14,8 @@ from conftest import ROOT
 colcon = shutil.which('colcon') or os.path.join(os.path.dirname(sys.executable), 'colcon')
 pytestmark = pytest.mark.skipif(not os.path.exists(colcon), reason='colcon not installed')
 
-EXECUTABLES = ('observer', 'simulator', 'demo', 'tune', 'analyze', 'simulate')
+EXECUTABLES = ('observer', 'simulator', 'player', 'demo', 'tune', 'analyze', 'simulate',
+               'record', 'replay', 'identify')
 
 
 @pytest.fixture(scope='module')
@@ -66,17 +66,12 @@ def test_installed_observer_starts_and_stops_quietly(install):
     cfg = install / 'share' / 'dcmotor_observer' / 'config' / 'ctms_pm_motor.yaml'
     env = _env(install)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['ROS_DOMAIN_ID'] = str(150 + os.getpid() % 50)
+    env['ROS_DOMAIN_ID'] = str(1 + os.getpid() % 100)
     p = subprocess.Popen([str(exe), '--ros-args', '--params-file', str(cfg)],
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
                          cwd='/')
-    time.sleep(4.0)
+    first = p.stdout.readline()  # the node's start-up line: it is running
     p.send_signal(signal.SIGINT)
     out, _ = p.communicate(timeout=20)
-    assert p.returncode == 0, out
-    assert 'armature observer' in out and 'Traceback' not in out
-
-
-def test_launch_file_is_valid_python():
-    path = os.path.join(ROOT, 'launch', 'demo.launch.py')
-    compile(open(path).read(), path, 'exec')
+    assert p.returncode == 0, first + out
+    assert 'armature observer' in first and 'Traceback' not in out

@@ -3,6 +3,7 @@
 import math
 import os
 
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 import numpy as np
 import pytest
@@ -297,11 +298,15 @@ def test_reset_service_reinitialises_from_the_latest_measurement(ros):
     r = call(cli, Trigger.Request(), ros)
     assert r.success and 'no measurement yet' in r.message
     assert spin_until(ros, lambda: len(lis.estimate) > 1500, 20.0)
+    assert abs(obs.estimator.observer.x[2]) > 0.01  # the motor turns: the estimate knows it
     r = call(cli, Trigger.Request(), ros)
     assert r.success and 're-initialised from the measurement' in r.message
     assert obs.estimator.events['reset'] == 2
-    # re-initialised: the velocity estimate restarts from observer.initial_velocity = 0
-    assert obs.estimator.observer.initialized
+    # re-initialised: the velocity estimate restarts from observer.initial_velocity = 0 at
+    # the measurement it names; that estimate is published with the measurement's stamp
+    sec, frac = r.message.split('t = ')[1].split(' s')[0].split('.')
+    ns = int(sec) * 10 ** 9 + int(frac)
+    assert spin_until(ros, lambda: lis.estimate.get(ns) == 0.0, 5.0)
     for n in (obs, sim, lis, client):
         n.destroy_node()
 
@@ -318,15 +323,25 @@ def test_use_sim_time_with_clock(ros):
     # stamps are simulated time, from 0, not wall-clock epoch time
     assert max(lis.estimate) < 100 * 10 ** 9
     assert obs.get_clock().now().nanoseconds < 100 * 10 ** 9
-    # an unstamped JointState takes the node clock, which is /clock
+    # an unstamped JointState takes the node clock, which is /clock: stop the simulator,
+    # set /clock ourselves, and the sample must carry exactly that time
+    from rosgraph_msgs.msg import Clock
     pub = lis.create_publisher(JointState, 'joint_states', SENSOR_QOS)
-    msg = JointState(name=['motor_joint'], position=[0.0])
+    clock = lis.create_publisher(Clock, '/clock', 10)
+    sim._timer.cancel()
+    n = -1
+    while n != obs.estimator.accepted:  # the simulator's last messages drained
+        n = obs.estimator.accepted
+        spin_for(ros, 0.2)
+    last = obs.stream.last_sample['stamp_ns']
+    t_set = last + 200_000_000  # 0.2 s on: within the held current's stale timeout
+    clock.publish(Clock(clock=Time(sec=t_set // 10 ** 9, nanosec=t_set % 10 ** 9)))
+    assert spin_until(ros, lambda: obs.get_clock().now().nanoseconds == t_set, 5.0)
     before = obs.estimator.accepted
-    sim._timer.cancel()  # stop the stream so only our message arrives
-    spin_for(ros, 0.3)
-    pub.publish(msg)
-    assert spin_until(ros, lambda: obs.estimator.accepted > before or
-                      sum(obs.estimator.counts.values()) > 0, 5.0)
+    pub.publish(JointState(name=['motor_joint'], position=[0.0]))
+    assert spin_until(ros, lambda: obs.estimator.accepted == before + 1, 5.0), \
+        obs.stream.counts
+    assert obs.stream.last_sample['stamp_ns'] == t_set
     for n in (sim, obs, lis):
         n.destroy_node()
 

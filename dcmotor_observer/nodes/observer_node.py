@@ -167,8 +167,9 @@ class ObserverNode(Node):
                                'initialises it'
         elif phys is not None:
             response.success = True
+            ns = last['stamp_ns']
             response.message = (f're-initialised from the measurement at t = '
-                                f'{last["stamp_ns"] * 1e-9:.9f} s')
+                                f'{ns // 1_000_000_000}.{ns % 1_000_000_000:09d} s')
         else:
             response.success = False
             response.message = ('estimate cleared; the latest measurement was not usable ('

@@ -91,9 +91,11 @@ def values(node: Node, node_params: NodeParams) -> Dict[str, Any]:
             # it) as a parameter without a value: for a list that means the empty list
             out[name] = [] if v is None and spec.type is list else v
     given = overrides(node)
-    for old in ALIASES:
+    for old, new in ALIASES.items():
         if old in given:
             out[old] = given[old]
+            if new not in given:
+                del out[new]  # declared at its default only: the old name's value counts
     return out
 
 
