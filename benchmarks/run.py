@@ -1,31 +1,64 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Benchmarks: accuracy and speed against what users would use instead; writes BENCHMARKS.md.
 
-    python benchmarks/run.py [--quick] [--out BENCHMARKS.md]
+    python benchmarks/run.py [--quick] [--no-live] [--no-joints] [--no-replay-speed]
+                             [--out BENCHMARKS.md] [--json OUT]
 
-Every comparison runs side by side in one process on the same data; speed is reported
-as ratios (machines are noisy). The live-node part is benchmarks/live.py (three
-processes per run; --no-live skips it). --quick (CI) uses short runs: it proves the scripts
-work, its numbers are not the ones to quote.
+--quick (CI) uses short runs: it proves the scripts work, its numbers are not the ones to
+quote. The live-node part is benchmarks/live.py (three processes per run; it needs rclpy;
+--no-live skips it), then benchmarks/joints.py (six joints in one node against one joint
+and six nodes; rclpy) and benchmarks/replay_speed.py (a 600 s bag), each alone. Speed is
+reported as ratios measured side by side (machines are noisy).
 
-Accuracy, per motor and scenario (encoder 4096 counts/rev, current noise, voltage
-square wave; an unmodelled load step; a motor parameter J off by +-20 %): velocity RMSE
-and maximum error after the initial transient (t > 0.5 s), and the peak of
-||e(t)|| / ||e(0)|| (in the norm a design is certified in, ||T e||, and in the plain norm
-of the observer coordinates) for
-  paper        this package, the paper's gains (26)/(31)/(41)
-  auto         this package, auto-tuned in the lyapunov norm; its bandwidth bound the
-               best of pi/(10 dt) x 1, 1/2, 1/4, 1/8 on the tuning run
-  auto+load    this package, auto-tuned with load estimation, the bound picked alike
-  fd           backward finite difference of the encoder
-  fd+lowpass   fd through a first-order low-pass, cutoff the best of a sweep on this run
-  luenberger   the same output-injection form, G placed by python-control's place at the
-               eigenvalues of the paper design (a repeated one perturbed by 1 %)
-  kalman       a steady-state Kalman filter (control.dlqe) on the same form, process noise
-               tuned on a different run (other seed, other voltage profile)
+Accuracy. Every scenario is a *tuning run* and a separate *test run* of the same motor,
+sampled every 1 ms: the tuning run has another noise seed and another reference or
+voltage profile (of the same kind), and its load step comes at another time. Scores are
+the velocity RMSE and max |error| [rad/s] of the test run after t = 0.5 s.
+
+  package     what a user runs: ``identify`` on the tuning run's measured samples only
+              (position, current, and the voltage where the drive reports it; no truth),
+              its parameters overlaid on the config's values as ``identify_bag`` does,
+              ``build`` (tuning auto), and the Estimator on the test run. Reported beside
+              it: its noise-predicted velocity std and the peak of ||T e(t)|| / ||T e(0)||
+              in its certificate's norm (T from the certificate; e from the true states
+              in its coordinates, the true load state being the torque per inertia its
+              model lacks: load, Coulomb friction and the identified parameters' error)
+  paper       reference: the paper's gains (observer.tuning: paper) on the true motor
+  fd          backward finite difference of the encoder
+  fd+lowpass  fd through a first-order low-pass; cutoff [Hz] on a log grid
+  ca-kf       constant-acceleration Kalman filter on the position only; jerk intensity q
+              on a log grid; measurement noise quantum^2 / 12
+  motor-kf    Kalman filter on the true motor's model with a load state: the current as
+              the input (no voltage: the servo), or the package's ``full`` form (voltage
+              as input, position and current measured; the field motor's sensorless form);
+              velocity and load noise intensities on a 2-D log grid
+
+The peers (fd+lowpass, ca-kf, motor-kf) are tuned on the tuning run against its truth,
+the most generous tuning they can get; a grid is extended while its pick is on an end,
+and the script exits non-zero if a pick is still on an end (benchmarks/peers.py).
+Diagnostics, to tell what limits the package: the same pipeline with the true motor
+parameters in place of the identified ones; with its model-noise intensities tuned on
+the tuning run's truth as the peers are (full mode only); and a discrete steady-state
+Kalman filter on the package's own identified model and noise (the sampled continuous
+observer and its certificate against an unconstrained discrete filter with the same
+information). --only and --no-speed are for development (the report is then partial).
 """
 
 import argparse
-from dataclasses import replace
+from dataclasses import dataclass, replace
 import datetime
 import json
 import math
@@ -34,238 +67,474 @@ import platform
 import sys
 import tempfile
 import time
+from typing import Dict, List, Optional
 
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
-
-import numpy as np  # noqa: E402
-from scipy.linalg import expm  # noqa: E402
-from scipy.signal import lfilter  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 
-from dcmotor_observer.config import load_config  # noqa: E402
-from dcmotor_observer.estimator import Estimator  # noqa: E402
+import numpy as np  # noqa: E402
+import peers  # noqa: E402
+from scipy.linalg import expm  # noqa: E402
+
+from dcmotor_observer.config import build, load_config  # noqa: E402
+from dcmotor_observer.estimator import Estimator, OutlierGate  # noqa: E402
+from dcmotor_observer.identify import identify  # noqa: E402
+from dcmotor_observer.identify_bag import _seed_values  # noqa: E402
 from dcmotor_observer.motors import make_observer_model  # noqa: E402
+from dcmotor_observer.noise import inputs_for  # noqa: E402
 from dcmotor_observer.observer import Observer  # noqa: E402
-from dcmotor_observer.profiles import Profile  # noqa: E402
-from dcmotor_observer.simulation import run_plant, SensorModel  # noqa: E402
-from dcmotor_observer.tuning import auto_tune  # noqa: E402
+from dcmotor_observer.simulation import run_plant  # noqa: E402
 
-MOTORS = {  # config, load step [N*m] (unmodelled), current noise [A]
-    'armature (CTMS)': ('ctms_pm_motor.yaml', 0.005, 0.001),
-    'series (Chiasson-Mehta)': ('series_chiasson_mehta.yaml', 0.02, 0.005),
-    'field, sensorless (Modelica)': ('field_modelica.yaml', 5.0, 0.05),
-}
-SETTLE = 0.5
-
-
-def _run(cfg, duration, dt, load, seed, noise, profile=None):
-    inputs = cfg.plant_inputs()
-    if profile is not None:
-        inputs['armature_voltage'] = profile
-    return run_plant(cfg.plant(), cfg.plant_initial_state(), inputs, load, duration, dt,
-                     SensorModel(4096, noise, seed))
+DT = 1e-3  # [s]
+SETTLE = 0.5  # [s]: errors before this are the initial transient, not scored
+IDENTIFY_SIGNALS = ('position', 'armature_current', 'armature_voltage', 'field_current')
+DROPPED = ('observer.gains', 'observer.gain_matrix', 'observer.velocity_gain',
+           'observer.load_gain')  # identify_bag drops them: the tuning sets the gains
+PEERS = ('fd', 'fd+lowpass', 'ca-kf', 'motor-kf')
+METHODS = ('package', 'paper') + PEERS
 
 
-def _estimate(design, run):
-    sig = {k: v for k, v in run.measured.items() if k in design.model.signals}
-    est = Estimator(design).process({'t': run.t, **sig})
+@dataclass(frozen=True)
+class Scenario:
+    """One benchmark scenario: a config file and the changes of its two runs.
+
+    test, tune: simulator.* parameter changes of the test and the tuning run;
+    sensorless: the observer gets no encoder (the tuning run's position still goes to
+    identify, as on a commissioning run with an encoder).
+    """
+
+    name: str
+    config: str
+    test: Dict[str, object]
+    tune: Dict[str, object]
+    sensorless: bool = False
+
+
+def scenarios(duration: float) -> List[Scenario]:
+    """Return the scenarios for runs of ``duration`` [s] (load steps within the run)."""
+    late = min(6.0, 0.6 * duration)  # the tuning runs' load steps [s]
+
+    def step(amplitude, at):
+        return {'simulator.load.profile': 'step', 'simulator.load.amplitude': amplitude,
+                'simulator.load.offset': 0.0, 'simulator.load.step_time': at}
+    ctms_tune = {'simulator.seed': 2, 'simulator.voltage.amplitude': 10.0,
+                 'simulator.voltage.frequency': 0.3, 'simulator.voltage.step_time': 0.25}
+    return [
+        Scenario('servo (small_servo.yaml as shipped)', 'small_servo.yaml',
+                 {'simulator.seed': 1},
+                 {'simulator.seed': 2, 'simulator.velocity.amplitude': 20.0,
+                  'simulator.velocity.frequency': 0.5, 'simulator.velocity.step_time': 0.2,
+                  'simulator.load.step_time': late}),
+        Scenario('CTMS, nominal', 'ctms_pm_motor.yaml', {'simulator.seed': 1}, ctms_tune),
+        Scenario('CTMS, load step 5 mN*m', 'ctms_pm_motor.yaml',
+                 {'simulator.seed': 1, **step(0.005, 1.0)}, {**ctms_tune, **step(0.005, late)}),
+        Scenario('series, load step 20 mN*m', 'series_chiasson_mehta.yaml',
+                 {'simulator.seed': 1, **step(0.02, min(3.0, 0.5 * duration))},
+                 {'simulator.seed': 2, 'simulator.voltage.offset': 15.0,
+                  'simulator.voltage.amplitude': 25.0, 'simulator.voltage.step_time': 1.5,
+                  **step(0.02, late)}),
+        Scenario('field, sensorless', 'field_modelica.yaml', {'simulator.seed': 1},
+                 {'simulator.seed': 2, 'simulator.field_voltage.amplitude': 15.0,
+                  'simulator.field_voltage.frequency': 0.3}, sensorless=True),
+    ]
+
+
+# --------------------------------------------------------------------------- metrics
+
+
+def _metrics(run, w_hat) -> dict:
+    """Return the RMSE and max |error| [rad/s] after SETTLE (skipped samples left out)."""
+    late = run.t > SETTLE
+    e = (np.asarray(w_hat) - run.true['velocity'])[late]
+    ok = np.isfinite(e)
+    if not ok.any():
+        return {'rmse': math.nan, 'max': math.nan, 'skipped': int(len(e))}
+    return {'rmse': float(np.sqrt(np.mean(e[ok] ** 2))), 'max': float(np.max(np.abs(e[ok]))),
+            'skipped': int(np.sum(~ok))}
+
+
+def _true_acceleration(motor, run) -> np.ndarray:
+    """Return the true omega' [rad/s^2] of the plant at the samples (friction included)."""
+    X = run.X
+    w = X[:, -1]
+    torque = motor.torque(X[:, 1], X[:, 2] if motor.kind == 'field' else None)
+    friction = np.where(w > 0, motor.Fc_pos, np.where(w < 0, -motor.Fc_neg, 0.0))
+    a = (torque - motor.Bv * w - run.true['load_torque'] - friction) / motor.J
+    if motor.has_coulomb_friction:
+        a[w == 0.0] = 0.0  # the simulator holds a stuck rotor at exactly 0
+    return a
+
+
+def true_states(design, run, motor) -> np.ndarray:
+    """Return the true states in the design's coordinates (N x n).
+
+    The load state's truth is the torque per inertia the design's model lacks: from
+    omega' = f(s, u) + Z_v tau of its model (f: the velocity row of A s + B u + g(C s, u)),
+    tau = (omega'_true - f(s_true, u_true)) / Z_v, which holds the load, the Coulomb
+    friction and the error of the model's parameters.
+    """
+    model = design.model
+    S = model.from_plant(run.X)
+    if not design.estimate_load:
+        return S
+    sys0 = model.system
+    _, U, _ = model.measurements({k: run.true[k] for k in model.signals})
+    Y = S @ sys0.C.T
+    v = model.velocity_index
+    f = S @ sys0.A[v] + U @ sys0.B[v] + sys0.g(Y, U)[:, v]
+    tau = (_true_acceleration(motor, run) - f) / sys0.Z[v, 0]
+    return np.column_stack([S, tau])
+
+
+def _peak(design, S_hat, S) -> float:
+    """Return max ||T e(t)|| / ||T e(0)|| in the design's certificate norm."""
+    T = np.asarray(design.certificate().transform, dtype=float)
+    err = np.linalg.norm((S - S_hat) @ T.T, axis=1)
+    return float(np.max(err) / err[0]) if err[0] > 0 else math.nan
+
+
+# --------------------------------------------------------------------------- the package
+
+
+def _estimate(cfg, run, motor) -> dict:
+    """Run the Estimator of a built config on a run; return its scores."""
+    d = cfg.design
+    sig = {k: run.measured[k] for k in d.model.signals}
+    est = Estimator(d, cfg.limits, cfg.monitor, cfg.sensors.current_noise_std).process(
+        {'t': run.t, **sig})
     w = np.full(len(run.t), np.nan)
     w[est.index] = est.physical['velocity']
-    S = np.full((len(run.t), design.system.n), np.nan)
-    S[est.index] = est.states
-    return w, S
-
-
-def _linear_observer(design, G, run):
-    obs = Observer(design.system, G, x0_default=design.x0_default())
-    Y, U, tau = design.model.measurements({k: v for k, v in run.measured.items()
-                                           if k in design.model.signals})
-    S = obs.run(run.t, Y, U, tau)
-    return S[:, design.model.velocity_index], S
-
-
-def _kalman(design, run, q, dt, noise):
-    """Steady-state discrete KF on the output-injection form, process noise q on omega."""
-    import control
-    s = design.system
-    n = s.n
-    Ad = expm(s.A * dt)
-    Gam = _gamma(s.A, dt)
-    W = np.eye(n) * 1e-6  # a little on every state: the integrators need it for the DARE
-    W[design.model.velocity_index, design.model.velocity_index] = q
-    qpos = (2 * math.pi / 4096) ** 2 / 12
-    Rn = np.diag([qpos if name == 'position' else max(noise, 1e-6) ** 2
-                  for name in s.output_names])
-    if design.model.name == 'series':
-        Rn[1, 1] = (noise / 1.0) ** 2  # ln|i| noise ~ noise / |i| (|i| ~ 1 A)
-    if design.model.name == 'field':
-        Rn[0, 0] = (noise / 1.0) ** 2
-    L, _, _ = control.dlqe(Ad, np.eye(n), s.C, W, Rn)
-    Y, U, tau = design.model.measurements({k: v for k, v in run.measured.items()
-                                           if k in design.model.signals})
-    drive = U @ s.B.T + s.g(Y, U) + np.outer(tau, s.Z[:, 0])
-    x = np.linalg.pinv(s.C) @ Y[0]
-    out = np.empty((len(run.t), n))
-    out[0] = x
-    for k in range(1, len(run.t)):
-        if not np.all(np.isfinite(x)):
-            out[k:] = np.nan  # diverged (this q is then not chosen)
-            break
-        xp = Ad @ x + Gam @ drive[k - 1]
-        x = xp + L @ (Y[k] - s.C @ xp)
-        out[k] = x
-    return out[:, design.model.velocity_index], out
-
-
-def _gamma(A, dt):
-    n = A.shape[0]
-    E = np.zeros((2 * n, 2 * n))
-    E[:n, :n] = A * dt
-    E[:n, n:] = np.eye(n) * dt
-    return expm(E)[:n, n:]
-
-
-def _fd(run):
-    th = run.measured['position']
-    w = np.empty_like(th)
-    w[1:] = np.diff(th) / np.diff(run.t)
-    w[0] = 0.0
-    return w
-
-
-def _lowpass(w, dt, fc):
-    a = math.exp(-2 * math.pi * fc * dt)
-    return lfilter([1 - a], [1, -a], w)
-
-
-def _peak(S_hat, S, T=None):
-    E = S - S_hat
-    if T is not None:
-        E = E @ np.asarray(T, dtype=float).T
-    err = np.linalg.norm(E, axis=1)
-    return float(np.nanmax(err / err[0])) if err[0] > 0 else float('nan')
-
-
-def _metrics(t, w_hat, w, S_hat=None, S=None, T=None):
-    """RMSE and max error after SETTLE; peak ||e(t)||/||e(0)|| (plain, and in ||T e||)."""
-    late = t > SETTLE
-    e = w_hat - w
-    out = {'rmse': float(np.sqrt(np.nanmean(e[late] ** 2))),
-           'max': float(np.nanmax(np.abs(e[late])))}
-    if S_hat is not None:
-        out['peak'] = _peak(S_hat, S)
-        if T is not None:
-            out['peak_certified'] = _peak(S_hat, S, T)
+    out = _metrics(run, w)
+    S = true_states(d, run, motor)[est.index]
+    out['peak'] = _peak(d, est.states, S)
+    out['predicted_std'] = float(cfg.prediction.velocity_std)
+    out['certificate'] = d.certificate().reason
     return out
 
 
-def _bandwidths(dt, quick):
-    """Bandwidth bounds [rad/s] the auto designs are tuned at (the best is picked)."""
-    bw = math.pi / (10 * dt)
-    return [bw] if quick else [bw, bw / 2, bw / 4, bw / 8]
+def identified_values(base, run) -> tuple:
+    """Return (values, identification): identify on a run's measured samples, overlaid.
+
+    As ``identify_bag``: the seed's values that differ from the defaults, without the
+    gains, overlaid with what identify found (it sets tuning auto).
+    """
+    samples = {k: run.measured[k] for k in IDENTIFY_SIGNALS if k in run.measured}
+    samples['t'] = run.t
+    result = identify(samples, base.motor, structure='auto')
+    values = _seed_values(base)
+    for k in DROPPED:
+        values.pop(k, None)
+    values.update(result.parameters)
+    return values, result
 
 
-def accuracy(quick: bool) -> list:
-    """Return the accuracy table rows."""
-    duration = 2.0 if quick else 6.0
-    dt = 1e-3
+def _true_motor_values(values, base) -> dict:
+    """Return identified values with every motor.* parameter set back to the true one."""
+    out = {k: v for k, v in values.items() if not k.startswith('motor.')}
+    out.update({k: v for k, v in base.values.items() if k.startswith('motor.')})
+    return out
+
+
+def noise_tuned_on_truth(values: dict, base, tune, test) -> dict:
+    """Return the package's scores with its model-noise intensities tuned on the truth.
+
+    A diagnostic: identify's values with model_noise.torque_rate (and current_rate, for
+    current_filtered) scaled by factors picked on the tuning run against its truth, as
+    the peers are; tells the noise model identify fits from the structure it fits it in.
+    """
+    names = ['model_noise.torque_rate']
+    if values.get('observer.model') == 'current_filtered' and \
+            values.get('model_noise.current_rate', 0.0) > 0:
+        names.append('model_noise.current_rate')
+
+    def configured(*scales):
+        v = dict(values)
+        for name, f in zip(names, scales):
+            v[name] = values[name] * f
+        return build(v)
+
+    def score(*scales):
+        return _estimate(configured(*scales), tune, base.motor)['rmse']
+
+    try:
+        pick = peers.grid_search(score, [peers.LogGrid(n.split('.')[1] + ' scale', 0.1, 10.0, 2)
+                                         for n in names], max_extensions=2, extend_by=2)
+    except peers.EdgeError as e:
+        return {'rmse': math.nan, 'max': math.nan, 'failed': f'not tuned: {e}'}
+    out = _estimate(configured(*pick.values.values()), test, base.motor)
+    out['scales'] = pick.values
+    return out
+
+
+def _paper_values(base) -> dict:
+    return dict(base.values, **{'observer.tuning': 'paper', 'observer.estimate_load': False,
+                                'observer.gains': [], 'observer.gain_matrix': []})
+
+
+def _gated(cfg, run) -> Dict[str, np.ndarray]:
+    """Return the design's measured signals of a run, currents through the package's gate."""
+    d = cfg.design
+    sig = {k: np.array(run.measured[k], dtype=float) for k in d.model.signals}
+    gate = OutlierGate([k for k in sig if k.endswith('current')],
+                       cfg.limits.current_outlier_threshold, cfg.sensors.current_noise_std)
+    if gate.signals:
+        gate.gate_block(sig, np.arange(len(run.t)), True)
+    return sig
+
+
+def injection_noise(system, Y: np.ndarray, U: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Return the process-noise intensity (n x n) that output noise makes through g(y, u).
+
+    The output-injection form evaluates g at the measured outputs, so their noise (per
+    sample covariance R, diagonal) enters the dynamics as dg/dy v: intensity
+    mean_k (dg/dy R dg/dy^T) dt, dg/dy by differences at the run's samples. Zero when g
+    does not depend on y.
+    """
+    n = system.n
+    g0 = system.g(Y, U)
+    Q = np.zeros((n, n))
+    for j in range(system.m):
+        h = 1e-6 * max(float(np.sqrt(np.mean(Y[:, j] ** 2))), 1e-6)
+        Yh = Y.copy()
+        Yh[:, j] += h
+        D = (system.g(Yh, U) - g0) / h
+        D = D[np.all(np.isfinite(D), axis=1)]
+        if len(D):
+            Q += R[j, j] * (D.T @ D) / len(D) * DT
+    return 0.5 * (Q + Q.T)
+
+
+def kf_on_package_model(cfg, run) -> np.ndarray:
+    """Return the velocity of a discrete KF on the package's own model and noise model.
+
+    The design's system (identified motor, load state), its noise inputs (sensors and
+    model noise as identified; input noise std s per sample as intensity s^2 dt; output
+    noise through g, :func:`injection_noise`), the injection g(y, u) a known input, the
+    currents through the package's outlier gate.
+    """
+    d = cfg.design
+    s = d.system
+    noise = inputs_for(d, cfg.sensors, cfg.model_noise)
+    E = noise.input_effect
+    R = np.diag(np.maximum(np.asarray(noise.output_std, dtype=float) ** 2, 1e-30))
+    Y, U, _ = d.model.measurements(_gated(cfg, run))
+    Qc = noise.process + E @ E.T * DT + injection_noise(s, Y, U, R)
+    Ueff = np.hstack([U, s.g(Y, U)])
+    A = np.asarray(s.A)
+    Ad, Bd, Qd = peers.discretise(A, np.hstack([s.B, np.eye(s.n)]), Qc, DT)
+    L = peers.kalman_gain(Ad, s.C, Qd, R)
+    X = peers.kalman_run(Ad, Bd, s.C, L, Y, Ueff, np.linalg.pinv(s.C) @ Y[0])
+    return X[:, d.model.velocity_index]
+
+
+# --------------------------------------------------------------------------- the peers
+
+
+def motor_kf_model(motor, sensors, run, voltage: bool):
+    """Return (observer model, peers.LinearModel) of the motor-kf on the true motor.
+
+    With a voltage (and for the field motor) the package's ``full`` form, else the
+    current as the input (``current_fed``), with a load state; the injection g(y, u)
+    and the inputs are known inputs. Measurement noise: the encoder's quantum^2 / 12 and
+    the current noise mapped into the form's coordinates at the run's measured currents;
+    besides the two tuned intensities, the output noise that enters through g
+    (:func:`injection_noise`) is process noise.
+    """
+    om = make_observer_model(motor, 'full' if voltage or motor.kind == 'field'
+                             else 'current_fed')
+    s = om.system.with_load_state()
+    var_i = sensors.current_noise_std ** 2
+    m = run.measured
+    r = []
+    for name in s.output_names:
+        if name == 'position':
+            r.append(sensors.quantum() ** 2 / 12.0)
+        elif name == 'log_current':  # ln|i|: noise sigma / |i|
+            r.append(var_i * float(np.mean(1.0 / np.maximum(m['armature_current'] ** 2,
+                                                            1e-6))))
+        elif name == 'current_ratio':  # it / iw
+            it, iw = m['armature_current'], m['field_current']
+            r.append(var_i * float(np.mean((1.0 + (it / iw) ** 2) / iw ** 2)))
+        else:
+            r.append(var_i)
+    R = np.diag(np.maximum(r, 1e-30))
+    Y, U, _ = om.measurements({k: m[k] for k in om.signals})
+    lm = peers.LinearModel(A=np.asarray(s.A), B=np.hstack([s.B, np.eye(s.n)]),
+                           C=np.asarray(s.C), R=R, velocity=om.velocity_index, load=s.n - 1,
+                           Qc_floor=injection_noise(s, Y, U, R))
+    return om, lm
+
+
+def _motor_kf_velocity(om, lm, run, q_velocity, q_load):
+    s = om.system.with_load_state()
+    Y, U, _ = om.measurements({k: run.measured[k] for k in om.signals})
+    X = lm.filter(run.t, Y, np.hstack([U, s.g(Y, U)]), q_velocity, q_load)
+    return X[:, om.velocity_index]
+
+
+def _pick_record(pick: peers.Pick, unit: Dict[str, str]) -> dict:
+    return {name: {'value': v, 'lo': g.values()[0], 'hi': g.values()[-1],
+                   'points': len(g.values()), 'unit': unit.get(name, ''),
+                   'flat': pick.flat.get(name, '')}
+            for (name, v), g in zip(pick.values.items(), pick.grids)}
+
+
+def run_peers(scn: Scenario, base, tune, test) -> tuple:
+    """Tune the peers on the tuning run (against its truth) and score them on the test run."""
+    res, picks = {}, {}
+
+    def score(f):
+        return lambda *p: _metrics(tune, f(tune, *p))['rmse']
+
+    if not scn.sensorless:
+        q = base.sensors.quantum()
+        res['fd'] = _metrics(test, peers.finite_difference(test.t, test.measured['position']))
+
+        def lp(run, fc):
+            return peers.lowpass(peers.finite_difference(run.t, run.measured['position']),
+                                 DT, fc)
+
+        p = peers.grid_search(score(lp), [peers.LogGrid('cutoff', 1.0, 300.0, 4)])
+        res['fd+lowpass'] = {**_metrics(test, lp(test, *p.values.values())),
+                             'tuning_rmse': p.score}
+        picks['fd+lowpass'] = _pick_record(p, {'cutoff': 'Hz'})
+
+        def ca(run, qj):
+            return peers.constant_acceleration_kf(run.t, run.measured['position'], q, qj)
+
+        p = peers.grid_search(score(ca), [peers.LogGrid('q', 1e2, 1e10, 4)])
+        res['ca-kf'] = {**_metrics(test, ca(test, *p.values.values())), 'tuning_rmse': p.score}
+        picks['ca-kf'] = _pick_record(p, {'q': 'rad^2/s^5'})
+    voltage = 'armature_voltage' in tune.measured
+    om, lm = motor_kf_model(base.motor, base.sensors, tune, voltage)
+
+    def mk(run, qw, ql):
+        return _motor_kf_velocity(om, lm, run, qw, ql)
+
+    coarse = peers.grid_search(score(mk), [peers.LogGrid('q_velocity', 1e-5, 1e5, 1),
+                                           peers.LogGrid('q_load', 1e-2, 1e10, 1)])
+    fine = peers.grid_search(score(mk), [
+        peers.LogGrid('q_velocity', coarse.values['q_velocity'] / 10,
+                      coarse.values['q_velocity'] * 10, 4),
+        peers.LogGrid('q_load', coarse.values['q_load'] / 10, coarse.values['q_load'] * 10, 4)])
+    res['motor-kf'] = {**_metrics(test, mk(test, *fine.values.values())),
+                       'tuning_rmse': fine.score, 'model': om.name}
+    picks['motor-kf'] = _pick_record(fine, {'q_velocity': 'rad^2/s^3', 'q_load': 'rad^2/s^5'})
+    picks['motor-kf']['coarse'] = _pick_record(coarse, {})
+    return res, picks
+
+
+# --------------------------------------------------------------------------- the table
+
+
+def _identified_summary(result, motor) -> dict:
+    e = result.estimates
+    true = {'K/J': (motor.torque_constant if motor.kind == 'armature' else motor.Laf) / motor.J,
+            'Bv/J': motor.Bv / motor.J, 'J': motor.J}
+    out = {}
+    for k, v in true.items():
+        if k in e:
+            out[k] = {'value': e[k].value, 'true': v,
+                      'error_pct': 100.0 * (e[k].value - v) / v if v else math.nan}
+    out['current noise'] = {'value': e['current noise'].value}
+    return out
+
+
+def _limits(row: dict) -> str:
+    """Return what the diagnostics say limits the package in a scenario (RMSE ratios)."""
+    r = row['results']
+    if 'failed' in r['package']:
+        return 'the package failed: ' + r['package']['failed']
+    pkg = r['package']['rmse']
+    best = r[row['best_peer']]['rmse']
+    d = row['diagnostics']
+
+    def rmse(name):
+        return d.get(name, {}).get('rmse', math.nan)
+
+    notes = []
+    if rmse('package, true motor') < 0.9 * pkg:
+        notes.append("the identified parameters' error (with the true motor parameters: "
+                     f'{rmse("package, true motor"):.3g})')
+    if rmse('package, noise tuned on truth') < 0.9 * pkg:
+        notes.append('the noise model identify fits (with its intensities tuned on the truth, '
+                     f'as the peers are: {rmse("package, noise tuned on truth"):.3g})')
+    if rmse('discrete KF, package model') < 0.9 * pkg:
+        notes.append('the sampled continuous observer under its certificate (a discrete KF '
+                     f'on the same identified model and noise: '
+                     f'{rmse("discrete KF, package model"):.3g})')
+    pred = r['package']['predicted_std']
+    if pkg > 1.3 * pred:
+        notes.append(f'the noise model misses the run: the RMSE is {pkg / pred:.2g} x the '
+                     'noise-predicted std')
+    variants = (pkg, rmse('package, true motor'), rmse('package, noise tuned on truth'))
+    reach = min(x for x in variants if math.isfinite(x))
+    if reach > best:
+        notes.append(f'the model structure: none of the variants above reaches the peer '
+                     f'(best {reach:.3g}), which {_peer_edge(row["best_peer"])}')
+    return '; '.join(notes)
+
+
+def _peer_edge(peer: str) -> str:
+    return {'motor-kf': 'has the true motor data and no identification',
+            'ca-kf': 'uses the position only (the package also weighs the noisy current)',
+            'fd+lowpass': 'uses the position only',
+            'fd': 'uses the position only'}.get(peer, '')
+
+
+def accuracy(quick: bool, only: Optional[str] = None) -> list:
+    """Return the accuracy rows, one per scenario (``only``: those whose name has it)."""
+    duration = 4.0 if quick else 20.0
     rows = []
-    for motor, (cfile, load_nm, noise) in MOTORS.items():
-        cfg = load_config(os.path.join(ROOT, 'config', cfile))
-        base = cfg.design
-        scenarios = {
-            'nominal': (Profile(), {}),
-            'unmodelled load step': (Profile('step', 0.0, load_nm, 1.0, 1.0), {}),
-            'J +20 %': (Profile(), {'J': cfg.motor.J * 1.2}),
-            'J -20 %': (Profile(), {'J': cfg.motor.J * 0.8}),
-        }
-        if quick:
-            scenarios = dict(list(scenarios.items())[:2])
-        wrong_cache = {}
-        for scen, (load, wrong) in scenarios.items():
-            run = _run(cfg, duration, dt, load, seed=1, noise=noise)
-            tune_run = _run(cfg, duration, dt, load, seed=2, noise=noise,
-                            profile=Profile('sine', 0.0, 12.0, 0.7)
-                            if cfg.motor.kind != 'field' else None)
-            key = tuple(sorted(wrong.items()))
-            if key not in wrong_cache:
-                motor_p = replace(cfg.motor, **wrong)
-                model = make_observer_model(
-                    motor_p, 'current_fed' if base.model.name == 'current_fed' else 'full')
-                paper = replace(base, model=model)
-                tuned = {}
-                for load_state in (False, True):
-                    for bw in _bandwidths(dt, quick):
-                        try:
-                            tuned[(load_state, bw)] = auto_tune(replace(
-                                paper, norm='lyapunov', max_peak=10.0,
-                                estimate_load=load_state), dt, bw)
-                        except ValueError:
-                            pass  # no contracting gains within this bound
-                wrong_cache[key] = (paper, tuned)
-            paper, tuned = wrong_cache[key]
-
-            def best(load_state):
-                """The auto design whose bandwidth bound did best on the tuning run."""
-                cands = {bw: d for (ls, bw), d in tuned.items() if ls == load_state}
-                score = {bw: _metrics(tune_run.t, _estimate(d, tune_run)[0],
-                                      tune_run.true['velocity'])['rmse']
-                         for bw, d in cands.items()}
-                bw = min(score, key=score.get)
-                return cands[bw], bw
-            (auto, bw_auto), (autol, bw_autol) = best(False), best(True)
-            truth = run.true['velocity']
-            S_true = paper.model.from_plant(run.X)
-            S_true_l = np.column_stack([S_true, run.true['load_torque'] / cfg.motor.J])
-            res = {}
-            for name, d, bw in (('paper', paper, None), ('auto', auto, bw_auto),
-                                ('auto+load', autol, bw_autol)):
-                w_hat, S_hat = _estimate(d, run)
-                res[name] = _metrics(run.t, w_hat, truth, S_hat,
-                                     S_true_l if d.estimate_load else S_true,
-                                     d.certificate().transform)
-                if bw is not None:
-                    res[name]['bandwidth'] = bw
-            if 'position' in paper.model.signals:  # a sensorless motor has no encoder
-                fd = _fd(run)
-                res['fd'] = _metrics(run.t, fd, truth)
-                best = min((_metrics(run.t, _lowpass(fd, dt, fc), truth)['rmse'], fc)
-                           for fc in (1, 2, 5, 10, 20, 50, 100, 200))
-                res['fd+lowpass'] = {**_metrics(run.t, _lowpass(fd, dt, best[1]), truth),
-                                     'cutoff_hz': best[1]}
-            import control
-            eig = np.linalg.eigvals(paper.error_matrix)
-            # place() needs distinct eigenvalues: spread a repeated real one by 1 %
-            # (complex ones are distinct conjugate pairs, kept as they are)
-            spread = []
-            for e in eig:
-                while any(abs(e - f) < 1e-6 * max(abs(e), 1.0) for f in spread):
-                    e = e * 1.01 if abs(e.imag) < 1e-12 else e
-                    if abs(e.imag) >= 1e-12:
-                        break
-                spread.append(e)
-            eig = np.array(spread)
-            G = control.place(paper.system.A.T, paper.system.C.T, eig).T
-            w_hat, S_hat = _linear_observer(paper, G, run)
-            res['luenberger'] = _metrics(run.t, w_hat, truth, S_hat, S_true)
-            scores = {}
-            for q in [10.0 ** k for k in range(-2, 9)]:
-                try:
-                    w_q = _kalman(paper, tune_run, q, dt, noise)[0]
-                except np.linalg.LinAlgError:
-                    continue  # no stabilising Riccati solution for this q
-                rmse = _metrics(tune_run.t, w_q, tune_run.true['velocity'])['rmse']
-                if math.isfinite(rmse):
-                    scores[q] = rmse
-            best_q = min(scores, key=scores.get)
-            w_hat, S_hat = _kalman(paper, run, best_q, dt, noise)
-            res['kalman'] = {**_metrics(run.t, w_hat, truth, S_hat, S_true), 'q': best_q}
-            rows.append({'motor': motor, 'scenario': scen, 'results': res})
-            print(f'  accuracy: {motor}, {scen}: done', file=sys.stderr)
+    for scn in scenarios(duration):
+        if only and only not in scn.name:
+            continue
+        t0 = time.perf_counter()
+        base = load_config(os.path.join(ROOT, 'config', scn.config))
+        runs = {}
+        for which, changes in (('test', scn.test), ('tune', scn.tune)):
+            cfg_run = build(dict(base.values, **changes), observer=False)
+            runs[which] = run_plant(cfg_run.scenario(), duration, DT)
+        test, tune = runs['test'], runs['tune']
+        res, diag = {}, {}
+        result = None
+        try:
+            values, result = identified_values(base, tune)
+            cfg = build(values)
+            res['package'] = _estimate(cfg, test, base.motor)
+            res['package']['model'] = cfg.design.model.name
+            diag['package, true motor'] = _estimate(build(_true_motor_values(values, base)),
+                                                    test, base.motor)
+            diag['discrete KF, package model'] = _metrics(test, kf_on_package_model(cfg, test))
+            if not quick:
+                diag['package, noise tuned on truth'] = noise_tuned_on_truth(values, base, tune,
+                                                                             test)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as e:
+            # a failure of the package is a result (reported), not a crash of the benchmark
+            res['package'] = {'rmse': math.nan, 'max': math.nan, 'predicted_std': math.nan,
+                              'peak': math.nan, 'model': '-',
+                              'failed': f'{type(e).__name__}: {e}'}
+            print(f'  accuracy: {scn.name}: the package failed: {e!r}', file=sys.stderr)
+        res['paper'] = _estimate(build(_paper_values(base)), test, base.motor)
+        peer_res, picks = run_peers(scn, base, tune, test)
+        res.update(peer_res)
+        best = min((m for m in PEERS if m in res), key=lambda m: res[m]['rmse'])
+        row = {'scenario': scn.name, 'config': scn.config, 'duration': duration,
+               'test_changes': scn.test, 'tune_changes': scn.tune,
+               'results': res, 'picks': picks, 'diagnostics': diag,
+               'identified': _identified_summary(result, base.motor) if result else {},
+               'identify_warnings': list(result.warnings) if result else [],
+               'best_peer': best, 'ratio': res['package']['rmse'] / res[best]['rmse']
+               if math.isfinite(res['package']['rmse']) else math.inf,
+               'seconds': time.perf_counter() - t0}
+        row['limits'] = _limits(row)
+        rows.append(row)
+        print(f'  accuracy: {scn.name}: package {res["package"]["rmse"]:.3g}, best peer '
+              f'{best} {res[best]["rmse"]:.3g} ({row["seconds"]:.0f} s)', file=sys.stderr)
     return rows
 
 
@@ -313,7 +582,8 @@ def speed(quick: bool) -> dict:
            'batch per sample [us]': b * 1e6, 'filterpy / step': f / o,
            'filterpy / batch': f / b}
     # replay throughput: end to end (decode, estimate, write) and compute only
-    from dcmotor_observer.replay import record, replay
+    from dcmotor_observer.record import record
+    from dcmotor_observer.replay import replay
     seconds = 5.0 if quick else 60.0
     with tempfile.TemporaryDirectory() as tmp:
         bag = os.path.join(tmp, 'bag')
@@ -325,7 +595,8 @@ def speed(quick: bool) -> dict:
         t0 = time.perf_counter()
         n_read = sum(1 for m in BagReader(bag).messages() if m.decode() is not None)
         read = time.perf_counter() - t0
-        run = _run(cfg, seconds, 1e-3, Profile(), 1, 0.001)
+        run = run_plant(cfg.scenario(sensors=replace(cfg.sensors, seed=1)), seconds,
+                        1e-3)
         sig = {k: v for k, v in run.measured.items() if k in design.model.signals}
         t0 = time.perf_counter()
         Estimator(design).process({'t': run.t, **sig})
@@ -334,7 +605,8 @@ def speed(quick: bool) -> dict:
                 'replay messages read (4 per sample) + written (3 per sample)':
                     n_read + 3 * s['samples_estimated'],
                 'replay end-to-end [samples/s]': s['samples_estimated'] / e2e,
-                'replay: read + decode only, share of end-to-end': read / e2e,
+                'per-message read + decode (BagReader.messages), time / replay end-to-end':
+                    read / e2e,
                 'estimator compute only (Estimator.process) [samples/s]': len(run.t) / comp,
                 'estimator compute only, share of end-to-end':
                     (s['samples_estimated'] / (len(run.t) / comp)) / e2e})
@@ -347,8 +619,126 @@ def _fmt(x):
     return str(x)
 
 
-def markdown(acc: list, spd: dict, quick: bool) -> str:
-    """Return BENCHMARKS.md."""
+def _cell(x: Optional[dict]) -> str:
+    if x is None:
+        return 'n/a'
+    if 'failed' in x:
+        return f'failed ({x["failed"]})'
+    out = f'{x["rmse"]:.3g} / {x["max"]:.3g}'
+    if x.get('skipped'):
+        out += f' ({x["skipped"]} skipped)'
+    return out
+
+
+def _num(x) -> str:
+    return f'{x:.3g}' if isinstance(x, float) and math.isfinite(x) else '-'
+
+
+def _pct(rec: Optional[dict]) -> str:
+    x = (rec or {}).get('error_pct')
+    return f'{x:+.2g} %' if isinstance(x, float) and math.isfinite(x) else '-'
+
+
+def _changes(changes: dict) -> str:
+    return ', '.join(f'{k.replace("simulator.", "")} {v}' for k, v in changes.items())
+
+
+def accuracy_markdown(acc: list) -> list:
+    """Return the lines of the accuracy section."""
+    lines = ['## Accuracy', '',
+             'Each scenario is a tuning run and a test run of the same motor, 1 ms samples, '
+             'each the config as shipped with these simulator changes (the tuning run: '
+             'another noise seed, another profile of the same kind, its load step, if any, '
+             'later):', '']
+    for r in acc:
+        lines.append(f'- {r["scenario"]}: `config/{r["config"]}`; test run: '
+                     f'{_changes(r["test_changes"])}; tuning run: {_changes(r["tune_changes"])}')
+    lines += ['',
+              'Methods: *package* = `identify` on the measured samples of the tuning run '
+              '(position, current, the voltage where the drive reports it; never the truth), '
+              'its parameters overlaid on the config as `identify_bag` does, `build` (tuning '
+              'auto), the Estimator on the test run. *paper* = the gains of the paper '
+              '(observer.tuning: paper, no load state) on the true motor. *fd* = backward '
+              'difference of the encoder; *fd+lowpass* = fd through a first-order low-pass; '
+              '*ca-kf* = constant-acceleration Kalman filter on the position only; *motor-kf* '
+              '= Kalman filter on the true motor with a load state (the servo: the measured '
+              'current as its input; the others: the `full` form of the package, the voltage '
+              'as input). The Kalman filters are steady-state, discretised exactly '
+              '(`benchmarks/peers.py`). Every method gets the same measured samples.', '']
+    lines += ['Velocity RMSE / max |error| [rad/s] on the test run after t = 0.5 s '
+              f'({acc[0]["duration"]:g} s runs). *predicted*: the noise-predicted velocity std '
+              'of the package; *peak*: max ||T e(t)|| / ||T e(0)|| of the package in the norm '
+              'of its certificate (noise and unmodelled torques included, so not bounded by the '
+              'certificate). The peers were tuned on the tuning run against its truth (picks '
+              'below).', '',
+              '| scenario | package | predicted | peak | paper | ' + ' | '.join(PEERS) + ' |',
+              '|---|---|---|---|---|' + '---|' * len(PEERS)]
+    for r in acc:
+        x = r['results']
+        p = x['package']
+        lines.append(f'| {r["scenario"]} | {_cell(p)} | {_num(p["predicted_std"])} | '
+                     f'{_num(p["peak"])} | {_cell(x.get("paper"))} | ' +
+                     ' | '.join(_cell(x.get(m)) for m in PEERS) + ' |')
+    lines += ['', 'Hyperparameters picked on the tuning run (RMSE there) and the grid each was '
+              'picked from (log-spaced; extended while a pick was on an end; the motor-kf '
+              'grid is the fine one, 4 points a decade, around the pick of a coarse one, 1 '
+              'point a decade). *flat below / above*: the score is flat (within 0.1 %) from the '
+              'pick to that end of the grid, over a decade or more: any value beyond does as '
+              'well (a load state on a run without a load is best left still), and the pick '
+              'is the inner end of that plateau:',
+              '', '| scenario | peer | hyperparameter | pick | grid | points | tuning-run RMSE '
+              '[rad/s] |', '|---|---|---|---|---|---|---|']
+    for r in acc:
+        for m, rec in r['picks'].items():
+            for name, p in rec.items():
+                if name == 'coarse':
+                    continue
+                sat = {'below': ' (flat below)', 'above': ' (flat above)'}.get(p['flat'], '')
+                lines.append(f'| {r["scenario"]} | {m} | {name} [{p["unit"]}] | '
+                             f'{p["value"]:.4g}{sat} | {p["lo"]:.3g} .. {p["hi"]:.3g} | '
+                             f'{p["points"]} | {r["results"][m]["tuning_rmse"]:.3g} |')
+    lines += ['', '### Package against the best peer', '',
+              'Ratio = package RMSE / best peer RMSE (met: <= 1). What limits the package, '
+              'from the diagnostics below.', '',
+              '| scenario | package | best peer | ratio | verdict | what limits it |',
+              '|---|---|---|---|---|---|']
+    for r in acc:
+        best = r['best_peer']
+        ratio = r['ratio']
+        verdict = 'met' if ratio <= 1.0 else f'missed: ratio {_num(ratio)}'
+        lines.append(f'| {r["scenario"]} | {r["results"]["package"]["rmse"]:.3g} | {best} '
+                     f'{r["results"][best]["rmse"]:.3g} | {_num(ratio)} | {verdict} | '
+                     f'{r["limits"] if ratio > 1.0 else "-"} |')
+    lines += ['', '### Diagnostics', '',
+              'RMSE / max [rad/s] on the test run. *true motor*: the pipeline of the package with '
+              'the true motor parameters in place of the identified ones (the noise model of '
+              'identify kept); *noise tuned*: with the model-noise intensities of identify '
+              'scaled by factors picked on the tuning run against its truth, as the peers are '
+              '(full mode only; the factors in the JSON); *discrete KF*: a steady-state '
+              'discrete Kalman filter on the identified model and noise model of the package '
+              '(same outlier gate), no certificate; errors of the identified K/J and J, and '
+              'Bv/J identified / true [1/s].', '',
+              '| scenario | package (model) | true motor | noise tuned | discrete KF | K/J | J | '
+              'Bv/J |', '|---|---|---|---|---|---|---|---|']
+    for r in acc:
+        d, ident = r['diagnostics'], r['identified']
+        bj = ident.get('Bv/J', {})
+        lines.append(f'| {r["scenario"]} | {_cell(r["results"]["package"])} '
+                     f'({r["results"]["package"]["model"]}) | '
+                     f'{_cell(d.get("package, true motor"))} | '
+                     f'{_cell(d.get("package, noise tuned on truth"))} | '
+                     f'{_cell(d.get("discrete KF, package model"))} | '
+                     f'{_pct(ident.get("K/J"))} | {_pct(ident.get("J"))} | '
+                     f'{_num(bj.get("value"))} / {_num(bj.get("true"))} |')
+    lines += ['', 'What identify warned about, on the tuning runs:', '']
+    for r in acc:
+        lines.append(f'- {r["scenario"]}: ' + ('; '.join(r['identify_warnings']) or 'nothing'))
+    return lines
+
+
+def markdown(acc: list, spd: dict, quick: bool, seconds: float,
+             load: Optional[Dict[str, float]] = None) -> str:
+    """Return BENCHMARKS.md (``load``: the machine's 1-minute load average, by stage)."""
     import numpy
     import scipy
     lines = ['# Benchmarks', '',
@@ -356,51 +746,19 @@ def markdown(acc: list, spd: dict, quick: bool) -> str:
              f'{datetime.date.today().isoformat()}: {platform.machine()}, '
              f'{os.cpu_count()} cores, {platform.processor() or "cpu"}, Python '
              f'{platform.python_version()}, numpy {numpy.__version__}, scipy '
-             f'{scipy.__version__}.', '']
+             f'{scipy.__version__}; accuracy and speed took {seconds:.0f} s.', '']
+    if load:
+        lines += ['The machine is shared with other work; its 1-minute load average was ' +
+                  ', '.join(f'{v:.2f} {k}' for k, v in load.items()) + f' ({os.cpu_count()} '
+                  'cores). Accuracy does not depend on it; speed and latency do.', '']
     if quick:
         lines += ['**Quick mode: short runs that prove the scripts work; not the numbers '
                   'to quote.**', '']
-    lines += ['## Accuracy', '',
-              'Velocity RMSE / max |error| [rad/s] after t = 0.5 s; peak = max '
-              '||e(t)||/||e(0)|| over the whole run, in the norm the design is certified '
-              'in (||T e||, T from its certificate: "certified") and in the plain norm of '
-              'the observer coordinates ("plain"); the differences have no state, so no '
-              'peak. Encoder 4096 counts/rev, current noise as in the config. See the '
-              "docstring of `benchmarks/run.py` for the methods; the auto designs' "
-              'bandwidth bounds and the Kalman q were picked on the tuning run:', '']
-    methods = ['paper', 'auto', 'auto+load', 'fd', 'fd+lowpass', 'luenberger', 'kalman']
-    lines.append('| motor | scenario | ' + ' | '.join(methods) + ' |')
-    lines.append('|---|---|' + '---|' * len(methods))
-    for r in acc:
-        cells = []
-        for m in methods:
-            x = r['results'].get(m)
-            if x is None:
-                cells.append('n/a')
-                continue
-            peak, cert = x.get('peak'), x.get('peak_certified')
-            extra = []
-            if cert is not None and math.isfinite(cert):
-                extra.append(f'peak {cert:.3g} certified')
-            if peak is not None and math.isfinite(peak):
-                extra.append(f'{peak:.3g} plain')
-            cells.append(f'{x["rmse"]:.3g} / {x["max"]:.3g}' +
-                         (f' ({", ".join(extra)})' if extra else ''))
-        lines.append(f'| {r["motor"]} | {r["scenario"]} | ' + ' | '.join(cells) + ' |')
-    lines += ['', 'Picked on the tuning run (other seed, sine voltage): bandwidth bound '
-              '[rad/s] of auto / auto+load, fd+lowpass cutoff [Hz] (on this run), '
-              'Kalman q:', '', '| motor | scenario | auto | auto+load | fd+lowpass | '
-              'kalman q |', '|---|---|---|---|---|---|']
-    for r in acc:
-        x = r['results']
-        lines.append(f'| {r["motor"]} | {r["scenario"]} | {x["auto"]["bandwidth"]:.3g} | '
-                     f'{x["auto+load"]["bandwidth"]:.3g} | '
-                     f'{x["fd+lowpass"]["cutoff_hz"] if "fd+lowpass" in x else "n/a"} | '
-                     f'{x["kalman"]["q"]:.3g} |')
+    lines += accuracy_markdown(acc)
     lines += ['', '## Speed', '', 'Measured side by side in one process (step, filterpy, '
               'batch; replay on one 60 s bag).', '', '| quantity | value |', '|---|---|']
     for k, v in spd.items():
-        if k != 'live':
+        if k not in ('live', 'joints', 'replay_speed'):
             lines.append(f'| {k} | {_fmt(v)} |')
     if 'live' in spd:
         from live import table as live_table
@@ -410,24 +768,76 @@ def markdown(acc: list, spd: dict, quick: bool) -> str:
                   f'{"1 run" if quick else "3 runs"} of {"2" if quick else "10"} s each, '
                   'the nodes alternating; the rate sweep runs each rate once.', '']
         lines += live_table(spd['live'])
+    else:
+        lines += ['', '## Live node', '', 'Not run for this report (`--no-live`): '
+                  '`benchmarks/live.py` measures the nodes (it needs rclpy and the nodes).']
+    if 'joints' in spd:
+        from joints import markdown as joints_markdown
+        lines += ['', '## Many joints in one node', '', '`benchmarks/joints.py`: one '
+                  'simulator publishes one JointState with every joint; one observer node '
+                  'for one joint, one node for six, six single-joint nodes.', '',
+                  joints_markdown(spd['joints'])]
+    if 'replay_speed' in spd:
+        from replay_speed import _markdown as replay_markdown
+        lines += ['', '## Replay speed', '', "`benchmarks/replay_speed.py`: (a) mcap's own "
+                  'reader merely iterating the bag, (b) the per-message replay, (c) the '
+                  'replay end to end, side by side in one run on one bag.', '',
+                  replay_markdown(spd['replay_speed'])]
     return '\n'.join(lines) + '\n'
 
 
+def _script(name: str, args) -> dict:
+    """Run benchmarks/<name> alone in a process of its own; return its --json output."""
+    import subprocess
+    with tempfile.NamedTemporaryFile(suffix='.json') as f:
+        if name == 'joints.py':
+            args = [*args, '--json', f.name]
+        r = subprocess.run([sys.executable, os.path.join(HERE, name), *args],
+                           stdout=subprocess.PIPE, text=True, check=True)
+        if name == 'joints.py':
+            return json.load(open(f.name))
+    return json.loads(r.stdout)
+
+
 def main(argv=None) -> int:
-    """Run the benchmarks and write the report."""
+    """Run the benchmarks and write the report (exit 2 if a peer's pick is on a grid edge)."""
     p = argparse.ArgumentParser(description='accuracy and speed benchmarks')
     p.add_argument('--quick', action='store_true', help='short runs (CI)')
     p.add_argument('--out', default=os.path.join(ROOT, 'BENCHMARKS.md'))
     p.add_argument('--json', help='also write the raw results here')
     p.add_argument('--no-live', action='store_true',
                    help='skip the live-node benchmark (it needs rclpy)')
+    p.add_argument('--only', help='development: only the scenarios whose name contains this '
+                   '(the report is then partial)')
+    p.add_argument('--no-speed', action='store_true', help='development: skip the speed part')
+    p.add_argument('--no-joints', action='store_true',
+                   help='skip the many-joint node benchmark (benchmarks/joints.py; rclpy)')
+    p.add_argument('--no-replay-speed', action='store_true',
+                   help='skip the 600 s bag replay benchmark (benchmarks/replay_speed.py)')
     args = p.parse_args(argv)
-    acc = accuracy(args.quick)
-    spd = speed(args.quick)
+    t0 = time.perf_counter()
+    load = {'at the start': os.getloadavg()[0]}  # the machine is shared: say how busy it was
+    try:
+        acc = accuracy(args.quick, args.only)
+    except peers.EdgeError as e:
+        print(f'run.py: a peer is not tuned: {e}', file=sys.stderr)
+        return 2
+    load['after the accuracy part'] = os.getloadavg()[0]
+    spd = {} if args.no_speed else speed(args.quick)
+    seconds = time.perf_counter() - t0
+    load['after the speed part'] = os.getloadavg()[0]
     if not args.no_live:
         import live
         spd['live'] = live.run_all(args.quick)
-    text = markdown(acc, spd, args.quick)
+        load['after the live part'] = os.getloadavg()[0]
+    if not args.no_joints:
+        spd['joints'] = _script('joints.py', ['--quick'] if args.quick else [])
+        load['after the many-joint part'] = os.getloadavg()[0]
+    if not args.no_replay_speed:
+        spd['replay_speed'] = _script('replay_speed.py', ['--json', '--seconds',
+                                                          '20' if args.quick else '600'])
+        load['after the replay part'] = os.getloadavg()[0]
+    text = markdown(acc, spd, args.quick, seconds, load)
     with open(args.out, 'w') as f:
         f.write(text)
     if args.json:

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """rosbag2-compatible MCAP bags: write them as rosbag2 does, read any of them robustly.
 
 Writing (:class:`BagWriter`) produces what ``ros2 bag record -s mcap`` produces on Jazzy:
@@ -418,6 +432,11 @@ class BagWriter:
         self._closed = False
         self.custom_data = dict(custom_data or {})
 
+    @property
+    def topics(self) -> List[str]:
+        """Return the topics written so far."""
+        return list(self._counts)
+
     def _channel(self, topic: str, msgtype: str, qos: dict) -> int:
         if topic in self._channels:
             if self._types[topic] != msgtype:
@@ -599,6 +618,8 @@ class ReadReport:
     log-time order in the file; they were reordered). ``late``: messages a file without
     index delivered later than the reorder buffer allowed (yielded out of order).
     ``methods``: per file, how it was read ('index' or 'stream: <why>').
+    ``undecodable``: per topic, the messages :meth:`BagReader.columns` left out because they
+    do not decode (since the reader was made).
     ``fast_path``/``fallbacks``: of the last :meth:`BagReader.columns` call, whether every
     message was decoded in bulk, and why not. ``bytes_read``/``messages_read``: since the
     reader was made. ``compression``: rosbag2's compression ('file zstd', 'message zstd').
@@ -618,6 +639,7 @@ class ReadReport:
     bytes_read: int = 0
     messages_read: int = 0
     compression: str = ''
+    undecodable: Dict[str, int] = field(default_factory=dict)
 
 
 @dataclass
@@ -1499,6 +1521,7 @@ class BagReader:
             try:
                 key, values = _fields(ty, m.decode())
             except Exception as e:  # a corrupt message: counted, never fatal
+                self._undecodable(m.topic)
                 if m.topic not in warned:
                     warned.add(m.topic)
                     self._warn(f'{m.topic}: undecodable message ({e}); left out')
@@ -1637,6 +1660,10 @@ class BagReader:
             blocks.append(ColumnBlock(a, b, out))
         self.report.messages_read += len(take)
         return blocks, keep, seq0 + len(take)
+
+    def _undecodable(self, topic: str) -> None:
+        u = self.report.undecodable
+        u[topic] = u.get(topic, 0) + 1
 
     def _fallback(self, reason: str) -> None:
         self.report.fast_path = False
@@ -1826,6 +1853,7 @@ class BagReader:
             try:
                 key, values = _fields(msgtype, dec(self._data(u8[s:s + n])))
             except Exception as e:  # a corrupt message: counted, never fatal
+                self._undecodable(ch.topic)
                 if not warned:
                     warned = True
                     self._warn(f'{ch.topic}: undecodable message ({e}); left out')

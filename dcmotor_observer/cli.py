@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Command line: ``python -m dcmotor_observer <verb>`` (also ``ros2 run dcmotor_observer <verb>``).
 
 Verbs:
@@ -123,10 +137,28 @@ def _print_summary(summary: dict) -> None:
 
 
 def _tune(args) -> int:
+    from . import paramfile
     from .config import load_config
+    from .joints import is_multi, joints_of
     from .paths import config_file
+    path = config_file(args.config)
+    params = paramfile.load(path, args.node)
+    try:
+        paramfile.validate(params)  # a wrong name is named before any joint is printed
+    except ValueError as e:
+        raise ValueError(f'{path}: {e}') from e
+    if args.joint is not None or not is_multi(params):
+        return _tune_one(load_config(path, args.node, joint=args.joint), args)
+    codes = []  # every joint of a many-joint file, one after the other
+    for joint in joints_of(params):
+        if not args.json:
+            print(f'== joint {joint}')
+        codes.append(_tune_one(load_config(path, args.node, joint=joint), args))
+    return max(codes)
+
+
+def _tune_one(cfg, args) -> int:
     from .report import disturbance_report, noise_report
-    cfg = load_config(config_file(args.config), args.node)
     d = cfg.design
     cert = d.certificate()
     s = d.system
@@ -210,7 +242,7 @@ def _simulate(args) -> int:
     from .simulation import simulate
     _positive('--duration', args.duration)
     _positive('--dt', args.dt)
-    cfg = load_config(config_file(args.config), args.node)
+    cfg = load_config(config_file(args.config), args.node, joint=args.joint)
     dt = args.dt if args.dt is not None else 1.0 / cfg['simulator.rate']
     res = simulate(cfg.design, cfg.scenario(), args.duration, dt, cfg.limits)
     os.makedirs(args.out, exist_ok=True)
@@ -240,12 +272,49 @@ def _simulate(args) -> int:
     return 0
 
 
+def _joints_to_replay(bags, args) -> list:
+    """Return, per bag, the joints to replay: --joint, else every joint of a many-joint file."""
+    from .bag import BagReader
+    from .replay import joints_for
+    if args.joint is not None:
+        return [[args.joint] for _ in bags]
+    out = []
+    for bag in bags:
+        try:
+            reader = BagReader(bag)
+            reader.topics()
+            out.append(list(joints_for(reader, args.config, args.node)) or [None])
+        except (ValueError, OSError):  # the bag's own replay reports it
+            out.append([None])
+    return out
+
+
 def _replay(args) -> int:
+    from .fleet import jsonable, plan, run_fleet, table
     from .replay import replay
-    s = replay(args.bag, args.out, args.config, args.node, args.joint_topic,
-               plots=not args.no_plots, progress=not args.no_progress)
-    _emit(s, args.json, _print_summary)
-    return 0
+    if args.jobs is not None and args.jobs < 1:
+        raise ValueError(f'--jobs: {args.jobs!r} must be an integer >= 1')
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise ValueError(f'--out: {args.out!r} is a file, not a folder')
+    bags, single = plan(args.bag)
+    joints = _joints_to_replay(bags, args)
+    if single and len(joints[0]) == 1:
+        s = replay(bags[0], args.out, args.config, args.node, args.joint_topic,
+                   plots=not args.no_plots, progress=not args.no_progress,
+                   joint=joints[0][0])
+        with open(os.path.join(args.out, 'summary.json'), 'w', encoding='utf-8') as f:
+            json.dump({'status': 'ok', **jsonable(s)}, f, indent=2)
+        _emit(s, args.json, _print_summary)
+        return 0
+    results = run_fleet(bags, args.out, args.jobs, args.config, args.node, args.joint_topic,
+                        plots=not args.no_plots, progress=not args.no_progress,
+                        joints=joints, single=single)
+    if args.json:
+        json.dump(results, sys.stdout, indent=2, default=_json_default)
+        sys.stdout.write('\n')
+    else:
+        print(table(results))
+    return 2 if any(r['status'] != 'ok' for r in results) else 0
 
 
 def _record(args) -> int:
@@ -260,7 +329,7 @@ def _record(args) -> int:
 def _identify(args) -> int:
     from .identify_bag import identify_bag
     s = identify_bag(args.bag, args.out, args.config, args.model, args.hold_out,
-                     args.joint_topic, args.node)
+                     args.joint_topic, args.node, args.joint)
     _emit(s, args.json, _print_summary)
     return 0
 
@@ -274,6 +343,7 @@ def parser() -> argparse.ArgumentParser:
     t = sub.add_parser('tune', help='certificate, disturbance bound and noise prediction')
     t.add_argument('config', help='ROS 2 parameter file (config/*.yaml, or a shipped name)')
     t.add_argument('--node', default='observer', help='node section to read besides /**')
+    t.add_argument('--joint', help='the joint of a many-joint file (default: each in turn)')
     t.add_argument('--json', action='store_true')
     t.set_defaults(func=_tune)
     a = sub.add_parser('analyze', help='certificate of any square matrix')
@@ -288,13 +358,17 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument('config')
     s.add_argument('--node', default='observer')
     s.add_argument('--duration', type=float, required=True, help='[s]')
+    s.add_argument('--joint', help='the joint of a many-joint file')
     s.add_argument('--dt', type=float, help='sample period [s] (default 1 / simulator.rate)')
     s.add_argument('--out', required=True, help='output folder')
     s.add_argument('--no-plots', action='store_true')
     s.add_argument('--json', action='store_true')
     s.set_defaults(func=_simulate)
-    r = sub.add_parser('replay', help='run the observer over a bag (folder or .mcap)')
-    r.add_argument('bag')
+    r = sub.add_parser('replay', help='run the observer over a bag (folder or .mcap), or '
+                                      'over several bags in parallel (see fleet.py)')
+    r.add_argument('bag', nargs='+', metavar='BAG',
+                   help='a bag (folder or .mcap); several, or a folder of bags: each into '
+                        'OUT/<bag name>/ in parallel, with a table of them')
     r.add_argument('--config', help='parameter file (default: the one stored in the bag, '
                                     'else config/ctms_pm_motor.yaml, with a warning)')
     r.add_argument('--node', default='observer')
@@ -303,6 +377,10 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument('--no-progress', action='store_true')
     r.add_argument('--json', action='store_true')
     r.add_argument('--joint-topic', default='/joint_states')
+    r.add_argument('--joint', help='the joint to replay, of a many-joint parameter file '
+                                   '(io.joint_names; default: each, into OUT/<joint>/)')
+    r.add_argument('--jobs', type=int, default=None,
+                   help='bags replayed at once (several bags; default: the number of cores)')
     r.set_defaults(func=_replay)
     c = sub.add_parser('record', help='simulate and record the measured topics as a bag')
     c.add_argument('config')
@@ -322,6 +400,8 @@ def parser() -> argparse.ArgumentParser:
     i.add_argument('--hold-out', type=float, default=0.25,
                    help='fraction of the data, at its end, kept out of the fit to judge it')
     i.add_argument('--joint-topic', default='/joint_states')
+    i.add_argument('--joint', help='the joint to identify, of a many-joint seed file '
+                                   '(default: each; the file written has them all)')
     i.add_argument('--node', default='observer')
     i.add_argument('--json', action='store_true')
     i.set_defaults(func=_identify)

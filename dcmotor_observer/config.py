@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Flat parameter values -> the core's objects: the building half of the configuration.
 
 :func:`build` takes the flat ``name -> value`` dict that a node reads from its
@@ -21,10 +35,11 @@ from . import paramfile
 from .design import ObserverDesign
 from .errors import FieldError
 from .estimator import Limits, MonitorSettings
+from .joints import is_multi, joint_values, joints_of
 from .motors import make_observer_model, make_plant, MotorParameters
 from .noise import inputs_for, predict, Prediction
 from .profiles import Profile
-from .schema import PARAMETER_OF
+from .schema import PARAMETER_OF, SCHEMA
 from .simulation import Drive, ModelNoise, Scenario, SensorModel
 from .tuning import auto_tune, closed_form_gains, max_rate_tune
 
@@ -221,12 +236,71 @@ def build(params: Dict[str, Any], observer: bool = True, strict: bool = True) ->
                   tuple(warnings))
 
 
-def load_config(path: str, node_name: Optional[str] = None, observer: bool = True) -> Config:
-    """Read and build a config file (see :func:`dcmotor_observer.paramfile.load`)."""
+def build_joints(params: Dict[str, Any], observer: bool = True,
+                 strict: bool = True, only: Optional[str] = None) -> Dict[str, Config]:
+    """Validate flat parameters and build one :class:`Config` per joint, in order.
+
+    A single-joint file gives {io.joint_name: its Config}; with io.joint_names, each
+    joint's values are the shared ones with its own section over them
+    (:mod:`dcmotor_observer.joints`), and an error names the joint. ``only`` builds that
+    joint alone (tuning every joint of a six-joint file takes seconds).
+    """
+    values, warnings = paramfile.validate(params, strict=strict)
+    if not is_multi(values):
+        cfg = build(params, observer=observer, strict=strict)
+        return {cfg['io.joint_name']: cfg}
+    out = {}
+    for joint in joints_of(values):
+        if only is not None and joint != only:
+            continue
+        try:
+            cfg = build(joint_values(values, joint), observer=observer, strict=True)
+        except ValueError as e:
+            raise ValueError(f'joint {joint}: {e}') from e
+        out[joint] = replace(cfg, warnings=tuple(warnings) + tuple(
+            f'joint {joint}: {w}' for w in cfg.warnings))
+        warnings = []  # the shared warnings once, with the first joint
+    return out
+
+
+def load_joints(path: str, node_name: Optional[str] = None,
+                observer: bool = True) -> Dict[str, Config]:
+    """Read a parameter file; return one Config per joint (:func:`build_joints`)."""
     try:
-        return build(paramfile.load(path, node_name), observer=observer)
+        return build_joints(paramfile.load(path, node_name), observer=observer)
     except ValueError as e:
         raise ValueError(f'{path}: {e}') from e
+
+
+def load_config(path: str, node_name: Optional[str] = None, observer: bool = True,
+                joint: Optional[str] = None) -> Config:
+    """Read and build a config file (see :func:`dcmotor_observer.paramfile.load`).
+
+    A many-joint file needs ``joint`` (one of io.joint_names); a single-joint file takes
+    none, or its own io.joint_name.
+    """
+    try:
+        return config_of(paramfile.load(path, node_name), joint, observer)
+    except ValueError as e:
+        raise ValueError(f'{path}: {e}') from e
+
+
+def config_of(params: Dict[str, Any], joint: Optional[str] = None,
+              observer: bool = True) -> Config:
+    """Build the Config of one joint of flat parameters (``joint``: see :func:`load_config`)."""
+    names = params.get('io.joint_names') or []
+    if not names and joint is None:
+        return build(params, observer=observer)
+    paramfile.validate(params)  # a wrong name or section is named before the joint
+    if joint is None:
+        raise ValueError(f'io.joint_names: {list(names)} lists several joints: '
+                         'choose one (--joint NAME)')
+    own = params.get('io.joint_name', SCHEMA['io.joint_name'].default)
+    joints = list(names) if names else [own]
+    if joint not in joints:
+        raise ValueError(f'--joint: {joint!r} is not a joint of this file (its '
+                         f'joints: {", ".join(joints)})')
+    return build_joints(params, observer=observer, only=joint)[joint]
 
 
 def manual_gains_of(design: ObserverDesign) -> Dict[str, list]:

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """An observer design: a motor model, its gains, optional load state, and its certificate.
 
 :class:`ObserverDesign` is what a config file describes and what the nodes, the CLI and
@@ -48,11 +62,14 @@ class ObserverDesign:
     max_peak: float = 10.0
     dt: Optional[float] = None
     initial_velocity: float = 0.0
+    _system: OutputInjectionSystem = field(init=False, repr=False, compare=False)
     _G: np.ndarray = field(init=False, repr=False, compare=False)
     _w: Optional[np.ndarray] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
         """Assemble G and check the norm weights (a bad size raises, naming the parameter)."""
+        s = self.model.system  # built once: the live path reads it every sample
+        object.__setattr__(self, '_system', s.with_load_state() if self.estimate_load else s)
         object.__setattr__(self, '_G', self._assemble())
         object.__setattr__(self, '_w', self._checked_weights())
 
@@ -100,8 +117,7 @@ class ObserverDesign:
     @property
     def system(self) -> OutputInjectionSystem:
         """Return the output-injection form (1) it runs on, with the load state if asked."""
-        s = self.model.system
-        return s.with_load_state() if self.estimate_load else s
+        return self._system
 
     @property
     def G(self) -> np.ndarray:

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """From samples to estimates: the one definition of what happens to a sample.
 
 :meth:`Estimator.process_one` is the definition, one sample of plain floats at a time
@@ -31,6 +45,7 @@ on fuzzed samples (test_estimator).
 from collections import Counter, deque
 from dataclasses import dataclass, field
 import math
+from operator import mul
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -54,6 +69,8 @@ class Limits:
     backward_reset [s]: a stamp this far behind the last one (a bag that loops) resets the
     estimate; a smaller step back is skipped. stale_timeout [s]: a held signal older than
     this is not used. current_outlier_threshold: in current noise stds (0: no gate).
+    sample_period [s]: the nominal spacing of the stamps; longer steps count the samples
+    the stamps say are missing (:func:`missing_samples`).
     """
 
     max_abs_position: float = 1.0e6
@@ -65,6 +82,7 @@ class Limits:
     backward_reset: float = 1.0
     stale_timeout: float = 0.5
     current_outlier_threshold: float = 0.0
+    sample_period: float = 1.0e-3
 
     def __post_init__(self):
         """Check that every limit is a positive finite number (the threshold may be 0)."""
@@ -187,6 +205,16 @@ def policy(t: float, t_last: Optional[float], limits: Limits) -> Tuple[str, Opti
     return 'step', None
 
 
+def missing_samples(dt, period: float, xp=math):
+    """Return how many samples the stamps say are missing in steps dt [s] (floats or arrays).
+
+    A step of about k sample periods misses k - 1 samples; steps up to 1.5 periods (jitter)
+    miss none. ``xp``: math for a float, numpy for an array.
+    """
+    k = xp.floor(dt / period + 0.5) - 1
+    return k * (dt > 1.5 * period)
+
+
 def plan(t: np.ndarray, valid: np.ndarray, t_last: Optional[float], limits: Limits
          ) -> Tuple[List[Tuple[str, Optional[str]]], Optional[float]]:
     """Return :func:`policy` for every sample of an array (invalid ones: None) and t_last.
@@ -255,10 +283,14 @@ class OutlierGate:
             v = sample[name]
             if len(h) >= GATE_MIN:
                 med = self._median(h)
-                mad = 1.4826 * self._median([abs(x - med) for x in h])
-                if abs(v - med) > self.threshold * max(self.sigma, mad):
-                    sample[name] = med
-                    hits += 1
+                dev = abs(v - med)
+                # max(sigma, mad) >= sigma: within threshold * sigma it is never an outlier,
+                # and the spread (a second sort) is needed only beyond
+                if dev > self.threshold * self.sigma:
+                    mad = 1.4826 * self._median([abs(x - med) for x in h])
+                    if dev > self.threshold * max(self.sigma, mad):
+                        sample[name] = med
+                        hits += 1
             h.append(v)
         return hits
 
@@ -362,6 +394,7 @@ class ResidualMonitor:
         self.s = settings
         m = len(settings.residual_std)
         self.sigma = np.maximum(np.asarray(settings.residual_std, dtype=float), 1e-300)
+        self._sigma = tuple(self.sigma.tolist())  # the per-sample path: plain floats
         self.alpha = -math.expm1(-settings.sample_period / settings.window)
         self.state = MonitorState(last_ratio=(0.0,) * m)
         self.period = MonitorState(last_ratio=(0.0,) * m)  # since the last diagnostics
@@ -372,7 +405,7 @@ class ResidualMonitor:
 
     def _restart(self, t0: Optional[float]) -> None:
         m = len(self.sigma)
-        self._ema = np.zeros(m)
+        self._ema = [0.0] * m
         self._mean = 0.0  # ema of the signed position residual
         self._count = 0
         self._start = t0
@@ -387,11 +420,13 @@ class ResidualMonitor:
         """Start a new diagnostics period."""
         self.period = MonitorState(last_ratio=self.state.last_ratio)
 
-    def _record(self, last_ratio: np.ndarray, max_ratio: float, max_output: int,
+    def _record(self, last_ratio: Sequence[float], max_ratio: float, max_output: int,
                 newly: int, first_time: Optional[float], time_added: float,
                 implied: Optional[float]) -> None:
+        last = tuple(np.asarray(last_ratio, dtype=float).tolist()) \
+            if isinstance(last_ratio, np.ndarray) else tuple(last_ratio)
         for st in (self.state, self.period):
-            st.last_ratio = tuple(float(x) for x in last_ratio)
+            st.last_ratio = last
             if max_ratio > st.max_ratio:
                 st.max_ratio = float(max_ratio)
                 st.max_output = self.s.output_names[max_output]
@@ -410,14 +445,19 @@ class ResidualMonitor:
         if self._start is not None and t - self._start < self.s.settle:
             self._above_since, self._flagged = None, False
             return
+        # the same operations as update_block's, in plain floats (numpy costs ~10 us here)
         a = self.alpha
-        r = np.asarray(residual, dtype=float)
-        q = (r / self.sigma) ** 2
-        self._ema = self._ema + a * (q - self._ema)
-        self._mean = self._mean + a * (r[0] - self._mean)
+        ema = self._ema
         self._count += 1
-        ratio = np.sqrt(self._ema / -math.expm1(self._count * math.log1p(-a)))
-        above = bool(np.max(ratio) > self.s.ratio)
+        corr = -math.expm1(self._count * math.log1p(-a))
+        ratio = []
+        for j, (rj, sj) in enumerate(zip(residual, self._sigma)):
+            x = rj / sj
+            ema[j] = ema[j] + a * (x * x - ema[j])
+            ratio.append(math.sqrt(ema[j] / corr))
+        self._mean = self._mean + a * (residual[0] - self._mean)
+        peak = max(ratio)
+        above = peak > self.s.ratio
         newly = qualifies = False
         if above:
             if self._above_since is None:
@@ -428,8 +468,8 @@ class ResidualMonitor:
                     self._flagged = newly = True
         else:
             self._above_since, self._flagged = None, False
-        j = int(np.argmax(ratio))
-        self._record(ratio, float(ratio[j]), j, int(newly), t if newly else None,
+        j = ratio.index(peak)
+        self._record(ratio, peak, j, int(newly), t if newly else None,
                      dt if qualifies else 0.0,
                      self.s.torque_per_residual * self._mean if qualifies else None)
 
@@ -461,7 +501,7 @@ class ResidualMonitor:
         mean, _ = lfilter([a], [1.0, a - 1.0], Rj[:, 0], zi=[(1.0 - a) * self._mean])
         count = self._count + np.arange(1, len(tj) + 1)
         ratio = np.sqrt(ema / -np.expm1(count * math.log1p(-a))[:, None])
-        self._ema, self._mean, self._count = ema[-1].copy(), float(mean[-1]), int(count[-1])
+        self._ema, self._mean, self._count = ema[-1].tolist(), float(mean[-1]), int(count[-1])
         above = np.max(ratio, axis=1) > self.s.ratio
         # run starts: a carried run continues at the block start
         run_start = self._above_since
@@ -516,9 +556,14 @@ class EstimateBatch:
 
 @dataclass
 class Counts:
-    """What an estimator did: accepted samples, skip reasons, events (all cumulative)."""
+    """What an estimator did (all cumulative).
+
+    accepted samples, skipped reasons, events, missing: samples the stamps say never
+    arrived (see :meth:`Estimator.seen`).
+    """
 
     accepted: int = 0
+    missing: int = 0
     skipped: Counter = field(default_factory=Counter)
     events: Counter = field(default_factory=Counter)
 
@@ -534,6 +579,7 @@ class Estimator:
         current_noise_std [A]: the sigma of the outlier gate.
         """
         self.counts = Counts()
+        self._last_seen: Optional[int] = None  # the latest stamp seen [ns] (seen())
         self.last_skip: Optional[str] = None
         self._noise = current_noise_std
         self.design = design
@@ -559,6 +605,7 @@ class Estimator:
         else:
             self.observer = design.make_observer()
         self.design = design
+        self._C_rows = tuple(tuple(row) for row in design.system.C.tolist())  # per sample
         self.limits = limits
         if current_noise_std is not None:
             self._noise = current_noise_std
@@ -596,6 +643,43 @@ class Estimator:
         """Forget the estimate; the next good sample initialises it."""
         self.observer.reset()
         self.counts.events['reset'] += 1
+
+    def seen(self, ns) -> None:
+        """Count the samples missing before stamp(s) ns [integer ns; an int or an array].
+
+        The stream calls it for every message that makes or would make a sample, used or
+        skipped, so a step over 1.5 ``limits.sample_period`` between two of them means
+        samples that never arrived: lost in transport, in the driver, or to an overloaded
+        machine. Steps over ``limits.max_gap`` are silences (event ``gap_reinit``), not
+        counted; a stamp behind the last one counts nothing and, when
+        ``limits.backward_reset`` behind, restarts the count from it. Integer nanoseconds,
+        so that the live and the offline path (and any time origin) count alike.
+        """
+        lim = self.limits
+        last = self._last_seen
+        if not isinstance(ns, np.ndarray):
+            if last is None or ns > last:
+                if last is not None and (ns - last) * 1e-9 <= lim.max_gap:
+                    self.counts.missing += int(missing_samples((ns - last) * 1e-9,
+                                                               lim.sample_period))
+                self._last_seen = ns
+            elif (last - ns) * 1e-9 > lim.backward_reset:
+                self._last_seen = ns
+            return
+        if not len(ns):
+            return
+        full = np.asarray(ns, dtype=np.int64)
+        if last is not None:
+            full = np.concatenate([np.array([last], dtype=np.int64), full])
+        d = np.diff(full)
+        if np.all(d > 0):
+            dt = d * 1e-9
+            self.counts.missing += int(missing_samples(dt[dt <= lim.max_gap],
+                                                       lim.sample_period, np).sum())
+            self._last_seen = int(full[-1])
+            return
+        for k in np.asarray(ns, dtype=np.int64).tolist():
+            self.seen(k)
 
     def _skipped(self, reason: str) -> None:
         self.counts.skipped[reason] += 1
@@ -635,8 +719,7 @@ class Estimator:
             y, u, tau = self.design.model.measure_one(sample)
             s = obs.step_one(sample['t'], y, u, tau)
             phys = self.design.physical_one(s, sample)
-            finite = all(math.isfinite(v) for v in phys.values()) and \
-                all(math.isfinite(v) for v in s)
+            finite = all(map(math.isfinite, phys.values())) and all(map(math.isfinite, s))
         except (ArithmeticError, ValueError):  # math.exp overflow where numpy gives inf
             finite = False
         if not finite:
@@ -644,9 +727,8 @@ class Estimator:
             obs.reset()
             return None
         if self.monitor is not None:
-            C = self.design.system.C
-            self.monitor.update_one(sample['t'], [yi - sum(c * x for c, x in zip(row, s))
-                                                  for yi, row in zip(y, C.tolist())])
+            self.monitor.update_one(sample['t'], [yi - sum(map(mul, row, s))
+                                                  for yi, row in zip(y, self._C_rows)])
         self.counts.accepted += 1
         return phys
 
@@ -689,11 +771,12 @@ class Estimator:
                 if fresh:
                     self._new_estimate(float(t[idx[0]]), label)
                     events.append((int(idx[0]), label))
-                states, phys, ok, Y = self._run(sig, idx, fresh, events)
+                states, phys, ok, Y, hits = self._run(sig, idx, fresh)
                 bad = np.flatnonzero(~ok)
                 if len(bad):  # as process_one: skip the first, restart at the next
                     j = int(bad[0])
                     keep = idx[:j]
+                    self._gated(idx[:j + 1], hits[:j + 1], events)  # the failed one was gated
                     self.observer.reset()
                     rows_out.append((states[:j], {k: v[:j] for k, v in phys.items()}))
                     index_out.append(keep)
@@ -703,6 +786,7 @@ class Estimator:
                     break
                 rows_out.append((states, phys))
                 index_out.append(idx)
+                self._gated(idx, hits, events)
                 self._monitor(t[idx], Y, states)
             # the time policy's skips stand up to a restart; past it, the plan is redone
             skipped += [sk for sk in planned_skips if restart is None or sk[0] < restart]
@@ -721,18 +805,18 @@ class Estimator:
         return EstimateBatch(t=t[index], states=states, physical=physical, index=index,
                              skipped=sorted(skipped), events=events)
 
-    def _run(self, sig, idx: np.ndarray, fresh: bool, events: list):
-        """Gate, measure and step one run of used samples; return states, physical, ok, Y."""
-        if self.gate.signals:
-            hits = self.gate.gate_block(sig, idx, fresh)
-            for k in idx[hits > 0]:
-                for _ in range(int(hits[idx.tolist().index(k)])):
-                    events.append((int(k), 'current_outlier'))
-            if hits.any():
-                self.counts.events['current_outlier'] += int(hits.sum())
+    def _run(self, sig, idx: np.ndarray, fresh: bool):
+        """Gate, measure and step one run of used samples.
+
+        Return states, physical, ok, Y and the gate's replacements per row. ``sig`` is
+        not changed: the gate works on the run's own copy, so that a restart after a
+        non-finite estimate sees the original values, as :meth:`process_one` does.
+        """
         part = {name: sig[name][idx] for name in self.required}
         if 'load_torque' in sig:
             part['load_torque'] = sig['load_torque'][idx]
+        hits = self.gate.gate_block(part, np.arange(len(idx)), fresh) if self.gate.signals \
+            else np.zeros(len(idx), dtype=int)
         Y, U, tau = self.design.model.measurements(part)
         with np.errstate(all='ignore'):
             states = self.observer.run(sig['t'][idx], Y, U, tau)
@@ -740,7 +824,14 @@ class Estimator:
         ok = np.all(np.isfinite(states), axis=1)
         for v in phys.values():
             ok &= np.isfinite(v)
-        return states, phys, ok, Y
+        return states, phys, ok, Y, hits
+
+    def _gated(self, idx: np.ndarray, hits: np.ndarray, events: list) -> None:
+        """Count the gate's replacements in the rows of idx that were used (or failed)."""
+        for k, h in zip(idx.tolist(), hits.tolist()):
+            events.extend([(k, 'current_outlier')] * h)
+        if hits.any():
+            self.counts.events['current_outlier'] += int(hits.sum())
 
     def _monitor(self, t: np.ndarray, Y: np.ndarray, states: np.ndarray) -> None:
         if self.monitor is not None and len(t):

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Identification: the motor's data and the observer's noise model from measured samples.
 
 Input: sample arrays (``t`` [s], ``position`` [rad], ``armature_current`` [A], and, if the
@@ -10,7 +24,8 @@ bag gives them. Nothing here needs the truth. The steps (docs/identification.md)
 2. **Mechanics, by the prediction-error method.** The model theta'' = c u(i) -
    b theta' - f+ s+(omega) + f- s-(omega) - d0 + w, with u(i) = i (armature), i^2
    (series) or iw it (field), s+/s- the forward/backward parts of a smooth sign of the
-   (smoothed) velocity, a load-like random walk and white acceleration noise w. For
+   (smoothed) velocity, a constant offset d0 and white acceleration noise w (a load that
+   changes during the recording is not in this model: it biases c). For
    given (b, noise intensities) the steady-state Kalman predictor of the position is a
    linear filter, so the innovations are linear in (c, f+, f-, d0): they are solved by
    least squares inside a Nelder-Mead search over the rest, which maximises the Gaussian
@@ -330,7 +345,7 @@ def _prepare(s: Dict[str, np.ndarray], kind: str, hold_out: float,
             f'{MIN_SECONDS:g} s and {MIN_SAMPLES} samples of motion (back and forth, with '
             'changing current)')
     dts = np.diff(t)
-    dt = float(np.median(dts))
+    dt = round(float(np.median(dts)), 9)  # stamps are whole nanoseconds
     irregular = float(np.mean(np.abs(dts - dt) > 0.25 * dt))
     if irregular > 0.05:
         result.warnings.append(f'{100 * irregular:.1f} % of the sample periods differ from the '
@@ -455,13 +470,19 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
         k0 = d.burn if part.start == 0 else min(d.burn, len(Yf) // 4)
         keep = np.flatnonzero(moving[part][k0:]) + k0
         Yk, Uk = Yf[keep], Uf[keep]
-        Wh = np.linalg.cholesky(np.linalg.inv(pr.S)).T  # whitening: r^T S^-1 r = |Wh r|^2
+        try:  # whitening: r^T S^-1 r = |Wh r|^2 (S not positive definite: not a candidate)
+            Wh = np.linalg.cholesky(np.linalg.inv(pr.S)).T
+        except np.linalg.LinAlgError:
+            return None
         yw = np.concatenate([Wh[0, 0] * Yk[:, 0] + Wh[0, 1] * Yk[:, 1],
                              Wh[1, 1] * Yk[:, 1]])
         Aw = np.concatenate([Wh[0, 0] * Uk[:, 0, :] + Wh[0, 1] * Uk[:, 1, :],
                              Wh[1, 1] * Uk[:, 1, :]])
-        p = np.linalg.solve(Aw.T @ Aw + 1e-12 * np.eye(Aw.shape[1]), Aw.T @ yw) \
-            if Aw.shape[1] else np.zeros(0)
+        try:
+            p = np.linalg.solve(Aw.T @ Aw + 1e-12 * np.eye(Aw.shape[1]), Aw.T @ yw) \
+                if Aw.shape[1] else np.zeros(0)
+        except np.linalg.LinAlgError:
+            return None
         r = Yk - Uk @ p
         return pr, p, r, Aw
 
@@ -819,6 +840,8 @@ def identify(samples: Dict[str, np.ndarray], seed: MotorParameters, structure: s
     counts = int(round(2 * math.pi / d.q)) if d.q > 0 else 0
     p['sensors.encoder_counts_per_rev'] = counts
     p['sensors.typical_current'] = float(max(np.sqrt(np.mean(d.current ** 2)), 1e-3))
+    if d.voltage is not None:
+        p['sensors.typical_armature_voltage'] = float(np.sqrt(np.mean(d.voltage ** 2)))
     p['observer.model'] = structure
     p['observer.estimate_load'] = True
     p['observer.tuning'] = 'auto'

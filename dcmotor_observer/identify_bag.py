@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """``identify BAG [--config SEED] --out FILE``: a recorded bag -> a parameter file.
 
 Reads the bag's samples as the live node would assemble them
@@ -6,17 +20,30 @@ Reads the bag's samples as the live node would assemble them
 seed's parameters (or the shipped defaults) overlaid with what was identified, loadable
 unchanged by both nodes and every verb. The file is built back before it is written, so
 a file that would not start a node is never written.
+
+A many-joint seed (``io.joint_names``) identifies each joint (or ``joint`` alone) from
+its part of the bag's JointState and writes the seed's file with each identified joint's
+values in its own section (``<joint>.motor.inertia`` ...): the file a many-joint node
+loads.
 """
 
 import math
 import os
-from typing import Dict, Optional
+from typing import Dict, List, Optional
 
 from . import paramfile
-from .config import build
+from .config import build, build_joints
 from .identify import identify
-from .replay import read_samples
+from .joints import is_multi, joints_of
+from .replay import params_for, read_samples
 from .schema import SCHEMA
+
+GAINS = ('observer.gains', 'observer.gain_matrix', 'observer.velocity_gain',
+         'observer.load_gain')
+COMMENTED = {'J': 'motor.inertia', 'Bv/J': 'motor.viscous_friction',
+             'Fc+/J': 'motor.coulomb_friction_positive',
+             'Fc-/J': 'motor.coulomb_friction_negative', 'R': 'motor.armature_resistance',
+             'L': 'motor.armature_inductance'}
 
 
 def _seed_values(config) -> Dict[str, object]:
@@ -25,64 +52,110 @@ def _seed_values(config) -> Dict[str, object]:
             if k in SCHEMA and not SCHEMA[k].alias_of and v != SCHEMA[k].default}
 
 
+def _comments(result, prefix: str = '') -> Dict[str, str]:
+    """Return a comment per identified parameter: its value and uncertainty."""
+    out = {}
+    for name, e in result.estimates.items():
+        key = COMMENTED.get(name)
+        if key and math.isfinite(e.std) and e.value:
+            out[prefix + key] = f'identified: {name} = {e.value:.5g} +- {e.std:.2g} {e.unit}'
+    return out
+
+
+def _summary(result, cfg, prefix: str = '') -> Dict[str, object]:
+    """Return one joint's summary lines (keys prefixed with ``prefix``)."""
+    s: Dict[str, object] = {
+        prefix + 'samples': int(result.quality.get('samples', 0)),
+        prefix + 'duration [s]': result.quality.get('duration [s]')}
+    for name, e in result.estimates.items():
+        sd = f' +- {e.std:.2g}' if math.isfinite(e.std) else ''
+        s[prefix + (f'{name} [{e.unit}]' if e.unit else name)] = \
+            f'{e.value:.6g}{sd}' + (f' ({e.note})' if e.note else '')
+    for k, v in result.quality.items():
+        if k not in ('samples', 'duration [s]'):
+            s[f'{prefix}fit: {k}'] = v
+    cert = cfg.design.certificate()
+    s[prefix + 'observer'] = f'{cfg.design.model.name}, load state, tuning auto'
+    s[prefix + 'certificate'] = cert.reason
+    s[prefix + 'predicted_velocity_noise_std [rad/s]'] = cfg.prediction.velocity_std
+    s[prefix + 'not identified'] = result.not_identified
+    return s
+
+
 def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 'auto',
                  hold_out: float = 0.25, joint_topic: str = '/joint_states',
-                 node: str = 'observer') -> dict:
+                 node: str = 'observer', joint: Optional[str] = None) -> dict:
     """Identify from a bag and write the parameter file ``out``; return the summary."""
     from .bag import BagReader
-    types = BagReader(bag).topics()
+    reader = BagReader(bag)
+    types = reader.topics()
     has_voltage = any(t.strip('/').split('/')[-1] == 'armature_voltage' for t in types)
     want_full = model == 'full' or (model == 'auto' and has_voltage)
     if model == 'full' and not has_voltage:
         raise ValueError(f'--model full: the bag has no armature_voltage topic (it has '
                          f'{", ".join(sorted(types)) or "no topics"}); use --model '
                          'current_filtered')
-    samples, reader, seed, used = read_samples(
-        bag, config, node, joint_topic, observer_model='full' if want_full else 'current_fed')
-    result = identify(samples, seed.motor, 'full' if want_full else 'current_filtered',
-                      hold_out)
-    values = _seed_values(seed)
-    for k in ('observer.gains', 'observer.gain_matrix', 'observer.velocity_gain',
-              'observer.load_gain'):
-        values.pop(k, None)
-    values.update(result.parameters)
-    # the output must start a node: build it (tunes and certifies) before writing
-    cfg = build(values)
-    cert = cfg.design.certificate()
-    if not cert.contracting:
-        raise ValueError(f'identify: the identified design does not contract ({cert.reason}); '
-                         'nothing was written')
-    comments = {}
-    for name, e in result.estimates.items():
-        key = {'K/J': None, 'J': 'motor.inertia', 'Bv/J': 'motor.viscous_friction',
-               'Fc+/J': 'motor.coulomb_friction_positive',
-               'Fc-/J': 'motor.coulomb_friction_negative', 'R': 'motor.armature_resistance',
-               'L': 'motor.armature_inductance'}.get(name)
-        if key and math.isfinite(e.std) and e.value:
-            comments[key] = f'identified: {name} = {e.value:.5g} +- {e.std:.2g} {e.unit}'
+    params, used = params_for(reader, config, node)
+    multi = is_multi(params)
+    if multi:
+        joints: List[Optional[str]] = [joint] if joint is not None else list(joints_of(params))
+    else:
+        joints = [joint]
+    results, warnings = {}, []
+    for j in joints:
+        samples, reader, seed, _ = read_samples(
+            bag, config, node, joint_topic,
+            observer_model='full' if want_full else 'current_fed', joint=j)
+        try:
+            results[j] = (identify(samples, seed.motor,
+                                   'full' if want_full else 'current_filtered', hold_out), seed)
+        except ValueError as e:
+            raise ValueError(f'joint {j}: {e}' if multi else str(e)) from e
+        warnings += [(f'joint {j}: {w}' if multi else w) for w in results[j][0].warnings]
+    warnings += list(reader.report.warnings)
+    if multi:
+        values = {k: v for k, v in params.items()
+                  if not any(k == g or k.endswith('.' + g) for g in GAINS)}
+        comments = {}
+        for j, (result, _) in results.items():
+            for k, v in result.parameters.items():
+                values[f'{j}.{k}'] = v
+            comments.update(_comments(result, f'{j}.'))
+        # the output must start a node: build it (tunes and certifies) before writing
+        cfgs = build_joints(values)
+    else:
+        result, seed = results[joint]
+        values = _seed_values(seed)
+        for k in GAINS:
+            values.pop(k, None)
+        values.update(result.parameters)
+        cfgs = {None: build(values)}
+        comments = _comments(result)
+    for j, cfg in cfgs.items():
+        cert = cfg.design.certificate()
+        if not cert.contracting:
+            raise ValueError(f'identify: the identified design{f" of joint {j}" if j else ""}'
+                             f' does not contract ({cert.reason}); nothing was written')
+    not_identified = list(dict.fromkeys(n for r, _ in results.values() for n in r.not_identified))
     header = (f'Written by identify from {os.path.abspath(bag)}\n'
               f'seed: {used}\n'
-              'Values are SI. Not identified: ' + ('; '.join(result.not_identified) or 'none'))
+              'Values are SI. Not identified: ' + ('; '.join(not_identified) or 'none'))
     text = paramfile.dump_values(dict(sorted(values.items())), comments=comments,
                                  header=header)
     check = paramfile.load_text(text, node, out)
-    build(check)
+    if multi:
+        build_joints(check)
+    else:
+        build(check)
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with open(out, 'w', encoding='utf-8') as f:
         f.write(text)
-    summary = {'bag': bag, 'seed': used, 'parameter_file': out,
-               'samples': int(result.quality.get('samples', 0)),
-               'duration [s]': result.quality.get('duration [s]')}
-    for name, e in result.estimates.items():
-        sd = f' +- {e.std:.2g}' if math.isfinite(e.std) else ''
-        summary[f'{name} [{e.unit}]' if e.unit else name] = \
-            f'{e.value:.6g}{sd}' + (f' ({e.note})' if e.note else '')
-    for k, v in result.quality.items():
-        if k not in ('samples', 'duration [s]'):
-            summary[f'fit: {k}'] = v
-    summary['observer'] = f'{cfg.design.model.name}, load state, tuning auto'
-    summary['certificate'] = cert.reason
-    summary['predicted_velocity_noise_std [rad/s]'] = cfg.prediction.velocity_std
-    summary['not identified'] = result.not_identified
-    summary['warnings'] = result.warnings + list(reader.report.warnings)
+    summary: Dict[str, object] = {'bag': bag, 'seed': used, 'parameter_file': out}
+    if multi:
+        summary['joints'] = [j for j in results]
+        for j, (result, _) in results.items():
+            summary.update(_summary(result, cfgs[j], f'{j}: '))
+    else:
+        summary.update(_summary(results[joint][0], cfgs[None]))
+    summary['warnings'] = warnings
     return summary

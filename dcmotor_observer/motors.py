@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The paper's three DC motors: physical data, true plants, and output-injection models.
 
 Each motor has
@@ -524,9 +538,13 @@ def _field(p: MotorParameters) -> ObserverModel:
         return [math.hypot(1.0, s1) * s.current_noise_std / s2, s.current_noise_std]
 
     def jacobian(s):
-        # dg/d(s1, s2) at the typical currents, standstill (v1 = a1 s1 s2, v2 = b1 s2)
+        # dg/d(s1, s2) at the typical currents and armature voltage U, the field current
+        # steady (v2 = b1 s2): dg1/ds1 = -v2/s2, dg1/ds2 = -(v1 - s1 v2)/s2^2 with
+        # v1 = U/Lt; at standstill U = Rt it (v1 = a1 s1 s2). At speed v1/s2^2 dominates:
+        # the armature voltage over a noisy field current.
         s1, s2 = s.typical_current / s.typical_field_current, s.typical_field_current
-        return np.array([[-b1, (b1 - a1) * s1 / s2], [0.0, 0.0],
+        v1 = s.typical_armature_voltage / p.Lt if s.typical_armature_voltage else a1 * s1 * s2
+        return np.array([[-b1, -(v1 - b1 * s1 * s2) / (s2 * s2)], [0.0, 0.0],
                          [c1 * s2 * s2, 2.0 * c1 * s1 * s2]])
 
     g11, g22 = field_closed_form(p)

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The discrete-time output-injection observer: exact stepping with variable dt.
 
 Between samples the observer (2) is linear in x_hat,
@@ -29,6 +43,7 @@ from typing import Optional, Sequence, Tuple
 
 import numpy as np
 from scipy.linalg import expm
+from scipy.signal import lfilter
 
 from .system import OutputInjectionSystem
 
@@ -168,6 +183,135 @@ class _Discretisation:
         return np.einsum('nq,nqik->nik', pw, P)
 
 
+MIN_RUN = 32  # steps of one dt below which run() loops in Python
+POWER_BLOCK = 64  # steps per block of the matrix-power method
+MODAL_TOLERANCE = 1e-11  # the largest relative rounding error accepted from the modal method
+_EPS = float(np.finfo(float).eps)
+
+
+def lti_plan(Phi: np.ndarray):
+    """Return how to run x_k = Phi x_(k-1) + h_k without a Python step per sample.
+
+    ('modal', w, V, V^-1): Phi = V diag(w) V^-1 with cond(V) eps <= MODAL_TOLERANCE
+    (the relative rounding error of the transformation; each mode is then one first-order
+    filter); ('powers', Phi^(j+1) for j < POWER_BLOCK, [Phi^(2^i)]): a stable Phi that is
+    defective or nearly so; ('loop',): not stable (spectral radius >= 1) or not finite.
+    """
+    Phi = np.asarray(Phi, dtype=float)
+    n = Phi.shape[0]
+    if not np.all(np.isfinite(Phi)):
+        return ('loop',)
+    w, V = np.linalg.eig(Phi)
+    rho = float(np.max(np.abs(w))) if n else 0.0
+    if not rho < 1.0:
+        return ('loop',)
+    try:
+        Vinv = np.linalg.inv(V)
+        cond = float(np.linalg.norm(V, 2) * np.linalg.norm(Vinv, 2))
+    except np.linalg.LinAlgError:
+        cond = np.inf
+    if np.isfinite(cond) and cond * _EPS <= MODAL_TOLERANCE:
+        if np.iscomplexobj(w) and not np.any(w.imag):
+            w, V, Vinv = w.real, V.real, Vinv.real
+        return ('modal', w, V, Vinv)
+    squares = [Phi]
+    while 2 ** len(squares) <= POWER_BLOCK:
+        squares.append(squares[-1] @ squares[-1])
+    stack = [Phi]
+    for _ in range(POWER_BLOCK - 1):
+        stack.append(Phi @ stack[-1])
+    stack = np.stack(stack)
+    if not (np.all(np.isfinite(stack)) and all(np.all(np.isfinite(q)) for q in squares)):
+        return ('loop',)
+    return ('powers', stack, squares)
+
+
+def _loop(P: np.ndarray, H: np.ndarray, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    for k in range(len(H)):
+        x = P @ x + H[k]
+        out[k] = x
+    return x
+
+
+def _modal(w, V, Vinv, H: np.ndarray, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """One first-order filter per mode: z_k = w z_(k-1) + g_k, x = V z (z = V^-1 x)."""
+    G = H @ Vinv.T
+    z0 = Vinv @ x
+    Z = np.empty_like(G)
+    for m in range(len(w)):
+        Z[:, m], _ = lfilter([1.0], [1.0, -w[m]], G[:, m], zi=[w[m] * z0[m]])
+    X = Z @ V.T
+    out[:] = X.real if np.iscomplexobj(X) else X
+    return out[-1].copy()
+
+
+def _powers(stack, squares, H: np.ndarray, x: np.ndarray, out: np.ndarray) -> np.ndarray:
+    """Blocks of L steps: x_(bL+j) = Phi^(j+1) s_b + sum_(i<=j) Phi^(j-i) h_(bL+i).
+
+    The sums within every block at once by doubling (log2 L products of the whole array),
+    the block starts s_b in a loop over the blocks.
+    """
+    N, n = H.shape
+    L = len(stack)
+    nb = -(-N // L)
+    Y = np.zeros((nb * L, n))
+    Y[:N] = H
+    Y = Y.reshape(nb, L, n)
+    span = 1
+    for Q in squares:
+        if span >= L:
+            break
+        Y[:, span:] += Y[:, :-span] @ Q.T
+        span *= 2
+    S = np.empty((nb, n))
+    s = x
+    last = stack[-1]
+    for b in range(nb):
+        S[b] = s
+        s = last @ s + Y[b, -1]
+    X = np.einsum('jik,bk->bji', stack, S) + Y
+    out[:] = X.reshape(nb * L, n)[:N]
+    return out[-1].copy()
+
+
+def recurrence(Phi: np.ndarray, idx: np.ndarray, h: np.ndarray, x: np.ndarray,
+               out: np.ndarray, plans: Optional[dict] = None) -> np.ndarray:
+    """Run x_k = Phi[idx[k]] x_(k-1) + h_k from x; fill out (N x n); return the last x.
+
+    Runs of one dt of at least :data:`MIN_RUN` steps are a linear time-invariant filter,
+    computed as :func:`lti_plan` says (equal to the loop to rounding, test_replay_fast);
+    the rest steps in a Python loop, and so does a run whose filtered states are not all
+    finite (an overflow then happens where the loop has it). ``plans`` caches lti_plan
+    by Phi.
+    """
+    N = len(h)
+    if N == 0:
+        return x
+    plans = {} if plans is None else plans
+    cuts = np.flatnonzero(np.diff(idx)) + 1
+    edges = [0] + cuts.tolist() + [N]
+    for a, b in zip(edges[:-1], edges[1:]):
+        P = Phi[idx[a]]
+        if b - a < MIN_RUN:
+            x = _loop(P, h[a:b], x, out[a:b])
+            continue
+        key = P.tobytes()
+        plan = plans.get(key)
+        if plan is None:
+            if len(plans) > 64:
+                plans.clear()
+            plan = plans[key] = lti_plan(P)
+        x0 = x
+        with np.errstate(all='ignore'):
+            if plan[0] == 'modal':
+                x = _modal(plan[1], plan[2], plan[3], h[a:b], x0, out[a:b])
+            elif plan[0] == 'powers':
+                x = _powers(plan[1], plan[2], h[a:b], x0, out[a:b])
+        if plan[0] == 'loop' or not np.all(np.isfinite(out[a:b])):
+            x = _loop(P, h[a:b], x0, out[a:b])  # overflows where the loop has them
+    return x
+
+
 class Observer:
     """Output-injection observer (2) for a system (1) with gain G, stepped exactly.
 
@@ -262,7 +406,11 @@ class Observer:
     # ---------------------------------------------------------------- stepping
     def run(self, t: np.ndarray, Y: np.ndarray, U: np.ndarray,
             tau: Optional[np.ndarray] = None) -> np.ndarray:
-        """Process N samples (strictly increasing t [s]); return the N x n estimates."""
+        """Process N samples (strictly increasing t [s]); return the N x n estimates.
+
+        The affine parts of all steps at once; the recurrence over runs of one sample
+        period as a linear time-invariant filter (:func:`recurrence`), else step by step.
+        """
         t = np.asarray(t, dtype=float).reshape(-1)
         N = len(t)
         Y = np.asarray(Y, dtype=float).reshape(N, -1)
@@ -286,6 +434,8 @@ class Observer:
             if np.any(dts <= 0):
                 raise ValueError('t: sample times must increase strictly')
             Phi, Gp, Gc, idx = self._matrices(dts)
+            if start == 0 and self._w is None:  # step_one's fused path keeps no w
+                self._w = self._w_one(*self._last)
             W_prev = np.vstack([np.asarray(self._w, dtype=float)[None] if start == 0
                                 else W[:1], W[start:-1]])
             W_right = W[start:]
@@ -297,10 +447,8 @@ class Observer:
             h = (np.einsum('kij,kj->ki', Gp[idx], W_prev)
                  + np.einsum('kij,kj->ki', Gc[idx], W_right))
             x = np.asarray(self.x, dtype=float)
-            for k in range(N - start):
-                x = Phi[idx[k]] @ x + h[k]
-                out[start + k] = x
-            self.x = x
+            plans = self.__dict__.setdefault('_lti_plans', {})  # Phi bytes -> lti_plan
+            self.x = recurrence(Phi, idx, h, x, out[start:], plans)
         self.t = float(t[-1])
         self._w = W[-1]
         self._last = (Y[-1].copy(), U[-1].copy(), float(tau[-1]))
@@ -317,17 +465,35 @@ class Observer:
         return np.array(self.step_one(float(t), [float(v) for v in np.ravel(y)],
                                       [float(v) for v in np.ravel(u)], float(tau)))
 
+    def _fused(self, P: np.ndarray, inv_dt: float) -> Tuple[list, float]:
+        """Return the fused step matrix (lists) and the largest |z| it is used for.
+
+        F = [Phi, Gp [B G Z], Gc [B G Z]] gives x_k = F [x, z_(k-1), z_k]: with g = 0 the
+        injection is w = [B G Z] z, z = [u, y, tau], so the step x_k = Phi x + Gamma0
+        w_(k-1) + Gamma2 (w_k - w_(k-1)) / dt is one product (equal to it to rounding).
+        Below the limit neither w nor (w_k - w_(k-1)) / dt can overflow, so both give
+        finite numbers alike; beyond it (absurd inputs) step_one takes the step through
+        w, as run() does.
+        """
+        n = self.system.n
+        BG = np.asarray(self._BG, dtype=float)
+        Gc = P[:, 2 * n:] * inv_dt
+        F = np.hstack([P[:, :n], (P[:, n:2 * n] - Gc) @ BG, Gc @ BG])
+        scale = max(1.0, float(np.max(np.abs(BG).sum(axis=1), initial=0.0))) * max(1.0, inv_dt)
+        return F.tolist(), 1e300 / scale
+
     def step_one(self, t: float, y: Sequence[float], u: Sequence[float],
                  tau: float = 0.0) -> list:
         """Process one sample in plain floats; return the estimate as a list.
 
         The live path: the same recurrence and matrices as :meth:`run`, without
         the array set-up that dominates the cost of one sample (equal to ``run``
-        to rounding, see test_observer).
+        to rounding, see test_observer). At a steady rate with g = 0 the step is one
+        product with a fused matrix (:meth:`_fused`).
         """
         s = self.system
-        w = self._w_one(y, u, tau)
         if self.x is None:
+            w = self._w_one(y, u, tau)
             x = self.initial_state(np.asarray(y, dtype=float)).tolist()
         else:
             if not t > self.t:
@@ -336,12 +502,23 @@ class Observer:
             if self._steady is None or self._steady[0] != dt_ns:
                 P, pw = self._disc.poly_one(dt_ns)
                 if pw is None:  # a steady rate: R as lists, for plain-float products
-                    self._steady = (dt_ns, P.tolist(), 1e9 / dt_ns, None)
+                    inv = 1e9 / dt_ns
+                    self._steady = (dt_ns, P.tolist(), inv, None,
+                                    self._fused(P, inv) if self._g_zero else None)
                 else:  # jitter: R(dt) v = sum_j d^j P_j v, in two small products
-                    self._steady = (dt_ns, P.reshape(-1, 3 * s.n), 1e9 / dt_ns, pw)
-            _, R, inv_dt, pw = self._steady
-            wp = self._w
-            wr = self._w_one(y, self._last[1], tau) if self.zoh else w
+                    self._steady = (dt_ns, P.reshape(-1, 3 * s.n), 1e9 / dt_ns, pw, None)
+            _, R, inv_dt, pw, fused = self._steady
+            yp, up, taup = self._last
+            if fused is not None:  # w = [B G Z] z is linear: one product, no w needed
+                z = list(up) + list(yp) + [taup] + list(up if self.zoh else u) + list(y) + [tau]
+                if max(map(abs, z)) < fused[1]:  # else as below (the same overflows)
+                    v = list(self.x) + z
+                    x = [sum(map(mul, row, v)) for row in fused[0]]
+                    self.x, self.t, self._w, self._last = x, t, None, (y, u, tau)
+                    return x
+            w = self._w_one(y, u, tau)
+            wp = self._w if self._w is not None else self._w_one(yp, up, taup)
+            wr = self._w_one(y, up, tau) if self.zoh else w
             v = list(self.x) + list(wp) + [(a - b) * inv_dt for a, b in zip(wr, wp)]
             if pw is None:
                 x = [sum(map(mul, row, v)) for row in R]

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """ROS 2 parameter files <-> flat, checked values (the I/O half of the configuration).
 
 A file in ``config/`` is a ROS 2 parameter file::
@@ -22,14 +36,16 @@ refused by ROS when it loads the file, so it is refused here too, with the fix i
 message.
 """
 
+from dataclasses import replace
 import difflib
 import math
 import re
-from typing import Any, Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
-from .schema import ALIASES, ParamSpec, SCHEMA
+from .joints import check_joint_names, joint_error, split_name
+from .schema import ALIASES, ParamSpec, SCHEMA, StringList
 
 # names every node has, which the schema does not describe
 ROS_OWN = ('use_sim_time', 'start_type_description_service')
@@ -198,6 +214,11 @@ def check_value(spec: ParamSpec, value: Any) -> Any:
             raise bad('must be a floating-point number')
         if not math.isfinite(value):
             raise bad('must be finite')
+    elif spec.type is StringList:
+        if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+            raise bad('must be a list of strings')
+        check_joint_names(list(value), spec.name)
+        return StringList(value)
     elif spec.type is list:
         if not isinstance(value, (list, tuple)):
             raise bad('must be a list of floating-point numbers')
@@ -231,8 +252,19 @@ def closest(name: str) -> Optional[str]:
     return near[0] if near else None
 
 
-def unknown_message(name: str) -> str:
-    """Return '<name>: unknown parameter; did you mean <closest>?'."""
+def unknown_message(name: str, joints: Sequence[str] = ()) -> str:
+    """Return '<name>: unknown parameter; did you mean <closest>?'.
+
+    A joint's setting whose joint is not listed names the closest listed joint.
+    """
+    head, _, rest = name.partition('.')
+    if rest in SCHEMA:
+        near = difflib.get_close_matches(head, list(joints), n=1, cutoff=0.6)
+        if near:
+            return (f'{name}: unknown parameter; {head!r} is not in io.joint_names '
+                    f'{list(joints)}: did you mean {near[0]}.{rest}?')
+        return (f'{name}: unknown parameter; a setting of joint {head}? list it in '
+                'io.joint_names')
     near = closest(name)
     return f'{name}: unknown parameter' + (f'; did you mean {near}?' if near else '')
 
@@ -243,18 +275,30 @@ def validate(params: Dict[str, Any], strict: bool = True) -> Tuple[Dict[str, Any
     An old name (:data:`~dcmotor_observer.schema.ALIASES`) sets its new name unless the
     new one is given too, with a warning. An unknown name is an error when ``strict``
     (the CLI), else a warning naming the closest known name (a node, whose parameter
-    file may carry other nodes' parameters).
+    file may carry other nodes' parameters). With ``io.joint_names``, a name
+    ``<joint>.<parameter>`` of a listed joint is checked as that parameter and kept under
+    its full name (:mod:`dcmotor_observer.joints`); a misplaced one is an error.
     """
     values = {name: spec.default for name, spec in SCHEMA.items()}
     warnings: List[str] = []
+    joints = ()
+    if 'io.joint_names' in params:
+        joints = tuple(check_value(SCHEMA['io.joint_names'], params['io.joint_names']))
     for name, value in params.items():
         if is_ros_own(name):
             continue
         spec = SCHEMA.get(name)
+        if spec is None and split_name(name, joints):
+            why = joint_error(name, joints)
+            if why:
+                raise ValueError(why)
+            base = split_name(name, joints)[1]
+            values[name] = check_value(replace(SCHEMA[base], name=name), value)
+            continue
         if spec is None:
             if strict:
-                raise ValueError(unknown_message(name))
-            warnings.append(unknown_message(name))
+                raise ValueError(unknown_message(name, joints))
+            warnings.append(unknown_message(name, joints))
             continue
         values[name] = check_value(spec, value)
     for old, new in ALIASES.items():

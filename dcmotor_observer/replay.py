@@ -1,19 +1,57 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Run the observer offline over a bag: the live node's path, in blocks.
 
 ``replay BAG [--config C] --out DIR`` reads the measured topics of a bag (a folder or a
-lone .mcap), feeds them in log-time order through
-:class:`~dcmotor_observer.stream.SampleStream` (the live node's assembly of samples),
-estimates in blocks of :data:`BLOCK` samples with the estimator's vectorised path (equal
-to the live per-sample path), and writes ``DIR/estimates`` (a bag with the topics the
-live node publishes), ``DIR/replay.csv`` and ``DIR/replay.png``; the summary says which
+lone .mcap) and writes ``DIR/estimates`` (a bag with the topics the live node
+publishes), ``DIR/replay.csv`` and ``DIR/replay.png``; the summary says which
 configuration it used, what was skipped, the certificate, the disturbance bound, the
-noise-predicted error, what the residual monitor found, and the RMSE against the truth
-when the bag has ``/true_state``.
+noise-predicted error, what the residual monitor found, the RMSE against the truth when
+the bag has ``/true_state``, how the bag was read and the read / compute / write shares
+of the time. Several bags, or a folder of bags, run in parallel: :mod:`.fleet`.
 
-Pieces: :class:`BagSamples` (topics -> samples), :class:`EstimateWriter` (bag + CSV),
-:class:`ReplaySummary` (the numbers); :func:`read_samples` gives ``identify`` the same
-samples as arrays. Memory stays bounded: blocks in, blocks out; the plot keeps at most
-:data:`PLOT_POINTS` points.
+The path (``method='columns'``, the default): :meth:`BagReader.columns` reads the topics
+as numpy blocks (chunks decoded in bulk; where it cannot, e.g. a file without index or
+message compression, it reads message by message itself and says why: ``read_path`` in
+the summary), :meth:`SampleStream.assemble` turns each block into samples (the live
+node's assembly, vectorised), :meth:`Estimator.process` estimates them in blocks of
+:data:`BLOCK` samples, and :class:`EstimateWriter` writes each block with
+:meth:`BagWriter.write_columns` and the CSV with a vectorised formatter.
+
+``method='messages'`` is the reference: every message decoded and fed one by one through
+:meth:`SampleStream.joint_state` / :meth:`SampleStream.scalar`, every estimate written
+with :meth:`BagWriter.write`, the CSV formatted per row. The two give the same samples,
+skip counts, estimates (bit for bit: the same :data:`BLOCK` samples go into each
+``Estimator.process`` call), the same estimates bag (read back) and a byte-equal CSV
+(test_replay_fast). One difference: a message that does not decode is counted as
+``undecodable:<topic>`` by both, but warned about as columns() words it.
+
+The CSV: ``stamp_ns`` as an integer, the other columns as C's ``'%.10g'`` (10
+significant digits, trailing zeros dropped, exponent form below 1e-4 and from 1e10;
+``nan``, ``inf``, ``-0``), byte for byte what ``'%.10g' % x`` gives (:func:`format_g10`).
+
+The truth (``/true_state``'s velocity, matched by stamp): an estimate takes the latest
+truth message with its stamp read by the time the next block of :data:`BLOCK` samples is
+complete (so a truth message recorded after its sample's trigger is found), truth older
+than the block's last estimate is then forgotten; both methods do exactly this.
+
+Pieces: :class:`ColumnSamples` and :class:`BagSamples` (topics -> blocks of samples),
+:class:`EstimateWriter` (bag + CSV), :class:`ReplaySummary` (the numbers);
+:func:`read_samples` gives ``identify`` the same samples as arrays. Memory stays bounded:
+blocks in, blocks out (a read block of :data:`READ_MESSAGES` messages, two blocks of
+estimates); the plot keeps at most :data:`PLOT_POINTS` points.
 """
 
 import io
@@ -21,54 +59,77 @@ import math
 import os
 import shutil
 import sys
-import tempfile
 import time
 from typing import Dict, Iterator, List, Optional, Tuple
 
 import numpy as np
 
-from .bag import BagReader, BagWriter, joint_state
-from .config import Config, load_config
+from . import paramfile
+from .bag import BagReader, BagWriter, JOINT_STATE, joint_state
+from .config import Config, config_of
+from .joints import is_multi, joints_of
 from .paths import config_file
 from .record import CONFIG_KEY, FLOAT, JOINT
 from .report import disturbance_report, inconsistency, noise_report
 from .stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
-BLOCK = 20000
+BLOCK = 20000  # samples per Estimator.process call (both methods)
+READ_MESSAGES = 100_000  # messages per ColumnBlock read
 PLOT_POINTS = 20000
+CHUNK_BYTES = 768 * 1024  # the estimates bag's chunks: rosbag2's default size
 DEFAULT_CONFIG = 'ctms_pm_motor.yaml'
 
 
-def config_for(reader: BagReader, config: Optional[str], node: str) -> Tuple[Config, str]:
-    """Return the configuration to run and where it came from (said in the summary).
+def params_for(reader: BagReader, config: Optional[str], node: str
+               ) -> Tuple[Dict[str, object], str]:
+    """Return the parameters to run (flat, as read from the file) and where they came from.
 
     The --config file; else the parameter file stored in the bag; else the shipped
     default, with a warning that it is a guess.
     """
     if config is not None:
         path = config_file(config)
-        return load_config(path, node), path
+        return paramfile.load(path, node), path
     if CONFIG_KEY in reader.report.custom_data:
-        with tempfile.NamedTemporaryFile('w', suffix='.yaml', delete=False) as f:
-            f.write(reader.report.custom_data[CONFIG_KEY])
-        try:
-            return load_config(f.name, node), 'the parameter file stored in the bag'
-        finally:
-            os.unlink(f.name)
+        return (paramfile.load_text(reader.report.custom_data[CONFIG_KEY], node,
+                                    'the parameter file stored in the bag'),
+                'the parameter file stored in the bag')
     path = config_file(DEFAULT_CONFIG)
-    return load_config(path, node), (f'{path} (the shipped default: the bag stores no parameter '
-                                     'file and no --config was given)')
+    return paramfile.load(path, node), (f'{path} (the shipped default: the bag stores no '
+                                        'parameter file and no --config was given)')
+
+
+def joints_for(reader: BagReader, config: Optional[str], node: str) -> Tuple[str, ...]:
+    """Return the joints of the parameters :func:`params_for` finds (io.joint_names)."""
+    params, _ = params_for(reader, config, node)
+    return joints_of(params) if is_multi(params) else ()
+
+
+def config_for(reader: BagReader, config: Optional[str], node: str,
+               joint: Optional[str] = None) -> Tuple[Config, str]:
+    """Return the configuration to run (of ``joint``, for a many-joint file) and its origin."""
+    params, used = params_for(reader, config, node)
+    try:
+        return config_of(params, joint), used
+    except ValueError as e:
+        raise ValueError(f'{used}: {e}') from e
 
 
 def match_topics(types: Dict[str, str], stream: SampleStream,
                  joint_topic: str = '/' + JOINT_TOPIC) -> Dict[str, str]:
-    """Map each bag topic the stream needs to its signal name (by its last name component)."""
+    """Map each bag topic the stream needs to its signal name (by its last name component).
+
+    A joint's own topic (``/<joint>/<signal>``, a many-joint recording) comes first.
+    """
     out = {}
     for name in stream.topics:
         want = joint_topic.strip('/').split('/')[-1] if name == JOINT_TOPIC else name
         cands = [t for t in types if t.strip('/').split('/')[-1] == want]
         if name == JOINT_TOPIC and joint_topic in types:
             cands = [joint_topic]
+        own = [t for t in cands if t.strip('/').split('/')[-2:-1] == [stream.joint]]
+        if name != JOINT_TOPIC and own:
+            cands = own
         if not cands:
             if name == 'load_torque':
                 continue
@@ -88,11 +149,39 @@ def _stamp(msg) -> int:
     return int(msg.header.stamp.sec) * NS + int(msg.header.stamp.nanosec)
 
 
+def _truth_topic(types: Dict[str, str]) -> Optional[str]:
+    """Return the bag's truth topic: the first ending in true_state (a JointState)."""
+    topic = next((t for t in types if t.endswith('true_state')), None)
+    return topic if topic is not None and types[topic] == JOINT_STATE else None
+
+
+def _truth_index(names, joint: str) -> Optional[int]:
+    """Return the joint's index in a truth message: by name, or the only joint there is."""
+    names = list(names)
+    if joint in names:
+        return names.index(joint)
+    return 0 if len(names) <= 1 else None
+
+
+class _Clock:
+    """Seconds spent reading (and decoding), computing, and writing."""
+
+    def __init__(self):
+        self.read = self.compute = self.write = 0.0
+
+    def shares(self) -> Dict[str, float]:
+        total = self.read + self.compute + self.write
+        return {k: (getattr(self, k) / total if total > 0 else 0.0)
+                for k in ('read', 'compute', 'write')}
+
+
 class BagSamples:
     """The samples of a bag, assembled by a SampleStream from its messages in log-time order.
 
-    ``blocks(size)`` yields lists of samples (dicts with 't', 'stamp_ns' and signals);
-    ``truth`` holds the bag's true velocity by stamp (pruned as blocks are consumed).
+    The reference path (``replay(method='messages')``): every message decoded and fed one
+    by one. ``blocks(size)`` yields lists of samples (dicts with 't', 'stamp_ns' and
+    signals); ``truth`` holds the bag's true velocity by stamp (the latest message of a
+    stamp; pruned by :meth:`prune`).
     """
 
     def __init__(self, reader: BagReader, stream: SampleStream, joint_topic: str,
@@ -100,8 +189,7 @@ class BagSamples:
         """Match the topics; the truth topic is /true_state when the bag has one."""
         self.reader, self.stream, self.progress = reader, stream, progress
         self.topic_map = match_topics(reader.report.types, stream, joint_topic)
-        self.truth_topic = next((t for t in reader.report.types if t.endswith('true_state')),
-                                None)
+        self.truth_topic = _truth_topic(reader.report.types)
         self.truth: Dict[int, float] = {}
         self.messages = 0
 
@@ -121,8 +209,9 @@ class BagSamples:
                     self.reader.report.warnings.append(f'{m.topic}: undecodable message ({e})')
                 continue
             if m.topic == self.truth_topic:
-                if len(msg.velocity):
-                    self.truth[_stamp(msg)] = float(msg.velocity[0])
+                k = _truth_index(msg.name, stream.joint)
+                if k is not None and len(msg.velocity) > k:
+                    self.truth[_stamp(msg)] = float(msg.velocity[k])
                 continue
             name = self.topic_map[m.topic]
             if name == JOINT_TOPIC:
@@ -138,6 +227,173 @@ class BagSamples:
         if pending:
             yield pending
 
+    def chunks(self, size: int = BLOCK, clock: Optional[_Clock] = None
+               ) -> Iterator[Dict[str, np.ndarray]]:
+        """Yield :meth:`blocks` as arrays (the time taken counts as reading)."""
+        it = self.blocks(size)
+        while True:
+            t0 = time.perf_counter()
+            samples = next(it, None)
+            if clock is not None:
+                clock.read += time.perf_counter() - t0
+            if samples is None:
+                return
+            yield _arrays(samples)
+
+    def lookup(self, stamps: np.ndarray, limit: Optional[int]) -> np.ndarray:
+        """Return the true velocity at each stamp (NaN where none was read yet)."""
+        return np.array([self.truth.get(ns, math.nan) for ns in stamps.tolist()])
+
+    def prune(self, last: int, limit: Optional[int]) -> None:
+        """Forget the truth of stamps before ``last`` (read so far)."""
+        for ns in [k for k in self.truth if k < last]:
+            del self.truth[ns]
+
+    @property
+    def read_path(self) -> str:
+        """Say how the bag was read."""
+        return 'messages (one by one)'
+
+
+class _TruthBuffer:
+    """The truth read so far as arrays in merged order: seq, stamp [ns], velocity [rad/s].
+
+    :meth:`lookup` and :meth:`prune` see only the messages before ``limit`` (a seq): what
+    the per-message path had read at that point, so both find the same truth.
+    """
+
+    def __init__(self, joint: str):
+        self.joint = joint
+        self.seq = np.zeros(0, dtype=np.int64)
+        self.stamp = np.zeros(0, dtype=np.int64)
+        self.velocity = np.zeros(0)
+
+    def add(self, cols) -> None:
+        """Append a ColumnBlock's truth topic (the joint's velocity)."""
+        if cols is None or not len(cols):
+            return
+        k = _truth_index(cols.names or (), self.joint)
+        if k is None or cols.velocity.shape[1] <= k:
+            return
+        self.seq = np.concatenate([self.seq, np.asarray(cols.seq, dtype=np.int64)])
+        self.stamp = np.concatenate([self.stamp, np.asarray(cols.stamp_ns, dtype=np.int64)])
+        self.velocity = np.concatenate([self.velocity, cols.velocity[:, k].astype(float)])
+
+    def _seen(self, limit: Optional[int]) -> int:
+        return len(self.seq) if limit is None else int(np.searchsorted(self.seq, limit))
+
+    def lookup(self, stamps: np.ndarray, limit: Optional[int]) -> np.ndarray:
+        """Return, per stamp, the velocity of the latest truth message of it before limit."""
+        out = np.full(len(stamps), math.nan)
+        k = self._seen(limit)
+        if not k or not len(stamps):
+            return out
+        st = self.stamp[:k]
+        order = np.lexsort((self.seq[:k], st))  # by stamp, then merged order
+        st_sorted = st[order]
+        last = np.flatnonzero(np.r_[st_sorted[1:] != st_sorted[:-1], True])
+        keys, vals = st_sorted[last], self.velocity[:k][order][last]
+        pos = np.minimum(np.searchsorted(keys, stamps), len(keys) - 1)
+        hit = keys[pos] == stamps
+        out[hit] = vals[pos[hit]]
+        return out
+
+    def prune(self, last: int, limit: Optional[int]) -> None:
+        """Forget the truth messages before limit whose stamp is before ``last``."""
+        k = self._seen(limit)
+        keep = np.ones(len(self.seq), dtype=bool)
+        keep[:k] = self.stamp[:k] >= last
+        if not keep.all():
+            self.seq, self.stamp = self.seq[keep], self.stamp[keep]
+            self.velocity = self.velocity[keep]
+
+
+class ColumnSamples:
+    """The samples of a bag from :meth:`BagReader.columns` blocks and SampleStream.assemble.
+
+    ``chunks(size)`` yields the same samples as :meth:`BagSamples.blocks` (as arrays, with
+    the trigger's ``seq``), in blocks of exactly ``size`` (the last may be shorter);
+    ``truth`` the bag's true velocity (:class:`_TruthBuffer`).
+    """
+
+    def __init__(self, reader: BagReader, stream: SampleStream, joint_topic: str,
+                 progress=None, read_messages: Optional[int] = None):
+        """Match the topics; the truth topic is /true_state when the bag has one."""
+        self.reader, self.stream, self.progress = reader, stream, progress
+        self.topic_map = match_topics(reader.report.types, stream, joint_topic)
+        self.truth_topic = _truth_topic(reader.report.types)
+        self.truth = _TruthBuffer(stream.joint)
+        self.read_messages = read_messages or READ_MESSAGES
+        self.messages = 0
+
+    def chunks(self, size: int = BLOCK, clock: Optional[_Clock] = None
+               ) -> Iterator[Dict[str, np.ndarray]]:
+        """Yield blocks of ``size`` assembled samples as arrays."""
+        clock = clock or _Clock()
+        types = self.reader.report.types
+        topics = {t: types[t] for t in self.topic_map}
+        if self.truth_topic:
+            topics[self.truth_topic] = JOINT_STATE
+        rep = self.reader.report
+        bad0 = sum(rep.undecodable.get(t, 0) for t in topics)
+        it = self.reader.columns(topics, self.read_messages, self.progress)
+        parts: List[Dict[str, np.ndarray]] = []
+        count = 0
+        while True:
+            t0 = time.perf_counter()
+            block = next(it, None)
+            t1 = time.perf_counter()
+            clock.read += t1 - t0
+            if block is None:
+                break
+            self.messages += len(block)
+            got = self.stream.assemble(block, self.topic_map)
+            if self.truth_topic:
+                self.truth.add(block.topics.get(self.truth_topic))
+            if len(got['t']):
+                parts.append(got)
+                count += len(got['t'])
+            clock.compute += time.perf_counter() - t1
+            while count >= size:
+                t2 = time.perf_counter()
+                chunk, parts = _split(parts, size)
+                count -= size
+                clock.compute += time.perf_counter() - t2
+                yield chunk
+        for t in topics:  # what columns() left out, counted as the per-message path does
+            n = rep.undecodable.get(t, 0)
+            if n:
+                self.stream.skips[f'undecodable:{t}'] += n
+                self.stream.period[f'undecodable:{t}'] += n
+        self.messages += sum(rep.undecodable.get(t, 0) for t in topics) - bad0
+        if count:
+            yield _split(parts, count)[0]
+
+    def lookup(self, stamps: np.ndarray, limit: Optional[int]) -> np.ndarray:
+        """Return the true velocity at each stamp (see :class:`_TruthBuffer`)."""
+        return self.truth.lookup(stamps, limit)
+
+    def prune(self, last: int, limit: Optional[int]) -> None:
+        """Forget the truth before ``last`` read before limit."""
+        self.truth.prune(last, limit)
+
+    @property
+    def read_path(self) -> str:
+        """Say how the bag was read: in bulk, or where columns() fell back and why."""
+        rep = self.reader.report
+        if rep.fast_path is None or rep.fast_path:
+            return 'columns (every message decoded in bulk)'
+        return 'columns, partly message by message: ' + '; '.join(rep.fallbacks)
+
+
+def _split(parts: List[Dict[str, np.ndarray]], size: int):
+    """Return the first ``size`` samples of a list of sample blocks, and the rest."""
+    whole = parts[0] if len(parts) == 1 else \
+        {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    head = {k: v[:size] for k, v in whole.items()}
+    rest = {k: v[size:] for k, v in whole.items()}
+    return head, ([rest] if len(rest['t']) else [])
+
 
 def _arrays(samples: List[dict]) -> Dict[str, np.ndarray]:
     keys = [k for k in samples[0] if k != 'stamp_ns']
@@ -147,7 +403,8 @@ def _arrays(samples: List[dict]) -> Dict[str, np.ndarray]:
 
 
 def read_samples(bag: str, config: Optional[str] = None, node: str = 'observer',
-                 joint_topic: str = '/' + JOINT_TOPIC, observer_model: Optional[str] = None
+                 joint_topic: str = '/' + JOINT_TOPIC, observer_model: Optional[str] = None,
+                 joint: Optional[str] = None
                  ) -> Tuple[Dict[str, np.ndarray], BagReader, Config, str]:
     """Return a bag's samples as arrays (as the live node would assemble them), for identify.
 
@@ -156,7 +413,7 @@ def read_samples(bag: str, config: Optional[str] = None, node: str = 'observer',
     """
     reader = BagReader(bag)
     reader.topics()
-    cfg, used = config_for(reader, config, node)
+    cfg, used = config_for(reader, config, node, joint)
     if observer_model is not None and observer_model != cfg['observer.model']:
         from .config import build
         values = dict(cfg.values)
@@ -165,13 +422,222 @@ def read_samples(bag: str, config: Optional[str] = None, node: str = 'observer',
                        'observer.estimate_load': False, 'observer.certificate_norm':
                        'spectral'})
         cfg = build(values)
-    src = BagSamples(reader, SampleStream(cfg), joint_topic)
-    rows = [s for block in src.blocks(BLOCK) for s in block]
-    if not rows:
+    src = ColumnSamples(reader, SampleStream(cfg), joint_topic)
+    parts = list(src.chunks(BLOCK))
+    if not parts:
         raise ValueError(f'bag: no usable sample in {bag} (read {src.messages} messages; '
                          f'skipped: {dict(src.stream.counts) or "none"}; '
                          f'{"; ".join(reader.report.warnings) or "no warnings"})')
-    return _arrays(rows), reader, cfg, used
+    rows = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k != 'seq'}
+    return rows, reader, cfg, used
+
+
+# ------------------------------------------------------------------------- the CSV
+
+_PAD = 0  # a byte that no formatted number holds: removed when the rows are joined
+_P10 = 10.0 ** np.arange(23)  # exact in float64
+_I10 = 10 ** np.arange(19, dtype=np.int64)
+
+
+def _ascii_words(count: int, digits: int) -> np.ndarray:
+    """Return uint32 words holding the ASCII digits of 0..count-1 (zero-padded, in order)."""
+    v = np.arange(count)
+    b = np.zeros((count, 4), dtype=np.uint8)
+    for i in range(digits):
+        b[:, i] = v // 10 ** (digits - 1 - i) % 10 + 48
+    return b.view(np.uint32).reshape(-1)
+
+
+def _trailing_zeros(count: int, digits: int) -> np.ndarray:
+    v = np.arange(count)
+    tz = np.zeros(count, dtype=np.int64)
+    for j in range(1, digits + 1):
+        tz += v % 10 ** j == 0
+    return tz
+
+
+_W4, _W2 = _ascii_words(10_000, 4), _ascii_words(100, 2)
+_TZ4, _TZ2 = _trailing_zeros(10_000, 4), _trailing_zeros(100, 2)
+_WORDS = 10  # uint32 words per formatted float (40 bytes, most of them 0)
+
+
+def _byte(value: int, at: int) -> int:
+    return value << (8 * at)
+
+
+def _g10_tables():
+    """Return, per layout key, the digit masks and constant words of format_g10's layout.
+
+    A number's words: 0 [separator slot, sign, '0' of 0.xxx]; 1-3 the digits 0-3, 4-7,
+    8-9 as integer part; 4 ['.', up to 3 zeros of 0.000xxx]; 5-7 the same digits as the
+    fraction; 8-9 the exponent (e+dd, e-ddd). The masks keep, per key, the integer digits
+    and the fraction digits (trailing zeros dropped). Keys: (e + 4) * 10 + s - 1 for
+    fixed notation (exponent e in -4..9, s significant digits), 140 + s - 1 exponent
+    notation.
+    """
+    masks = np.zeros((150, 6, 4), dtype=np.uint8)
+    const0 = np.zeros(150, dtype=np.uint32)
+    const4 = np.zeros(150, dtype=np.uint32)
+    for key in range(150):
+        s = key % 10 + 1
+        if key < 140:
+            e = key // 10 - 4
+            whole = range(e + 1) if e >= 0 else ()
+            frac = range(max(e + 1, 0), s)
+            dot = e < 0 or s > e + 1
+            if e < 0:
+                const0[key] = _byte(ord('0'), 2)
+                const4[key] = sum(_byte(ord('0'), 1 + i) for i in range(-e - 1))
+        else:
+            whole, frac, dot = range(1), range(1, s), s > 1
+        for j in whole:
+            masks[key, j // 4, j % 4] = 0xFF
+        for j in frac:
+            masks[key, 3 + j // 4, j % 4] = 0xFF
+        if dot:
+            const4[key] |= ord('.')
+    return masks.view(np.uint32).reshape(150, 6), const0, const4
+
+
+_MASKS, _CONST0, _CONST4 = _g10_tables()
+
+
+def _int_masks() -> np.ndarray:
+    """Return, per number of digits 1..20, the masks of 5 words of 4 digits (no leading 0s)."""
+    m = np.zeros((21, 5, 4), dtype=np.uint8)
+    for width in range(1, 21):
+        for j in range(20 - width, 20):
+            m[width, j // 4, j % 4] = 0xFF
+    return m.view(np.uint32).reshape(21, 5)
+
+
+_INT_MASKS = _int_masks()
+
+
+def _scale(a: np.ndarray, e: np.ndarray) -> np.ndarray:
+    """Return a * 10**(9 - e), one correctly rounded operation by an exact power of ten."""
+    k = 9 - e
+    p = _P10[np.minimum(np.abs(k), 22)]
+    return np.where(k >= 0, a * p, a / p)
+
+
+def _put(out8: np.ndarray, rows: np.ndarray, text: bytes) -> None:
+    """Write a text into rows of a field (from its byte 1; byte 0 is the separator's)."""
+    out8[rows, 1:] = _PAD
+    out8[rows, 1:1 + len(text)] = np.frombuffer(text, dtype=np.uint8)
+
+
+def format_g10(x, out: Optional[np.ndarray] = None) -> np.ndarray:
+    """Return ``'%.10g' % v`` of each value as (n, 40) bytes, with 0 bytes to be dropped.
+
+    Vectorised: the 10 significant digits from one correctly rounded scaling by an exact
+    power of ten (the scaled value is then within 1e-6 of the exact one), rounded to
+    nearest as C's printf rounds the exact binary value; a value whose scaled fraction
+    lies within 1e-5 of one half, or whose exponent is beyond +-22 of the digits, is
+    formatted by Python's own '%.10g'. The characters sit in fixed slots (4-digit ASCII
+    words, masked per layout: fixed notation from 1e-4 up to 1e10, else exponent
+    notation, trailing zeros dropped); byte 0 is left 0 for a separator. Equal to
+    '%.10g' byte for byte once the 0 bytes are removed (hypothesis test in
+    test_replay_fast). ``out``: (n, 10) uint32 words (a view into a row buffer).
+    """
+    x = np.asarray(x, dtype=float).reshape(-1)
+    n = len(x)
+    if out is None:
+        out = np.zeros((n, _WORDS), dtype=np.uint32)
+    out8 = out.view(np.uint8)
+    if not n:
+        return out8
+    a = np.abs(x)
+    regular = np.isfinite(x) & (a != 0)
+    with np.errstate(all='ignore'):
+        e = np.floor(np.log10(np.where(regular, a, 1.0))).astype(np.int64)
+        scaled = _scale(a, e)
+        for _ in range(2):  # log10 may be one off near powers of ten
+            off = (scaled < 999_999_999.5) | (scaled >= 9_999_999_999.5)
+            if not off.any():
+                break
+            i = np.flatnonzero(off)
+            e[i] += (scaled[i] >= 9_999_999_999.5).astype(np.int64) * 2 - 1
+            scaled[i] = _scale(a[i], e[i])
+        frac = scaled - np.floor(scaled)
+    ok = regular & (np.abs(e - 9) <= 22) & (np.abs(frac - 0.5) > 1e-5) & \
+        (scaled >= 999_999_999.5) & (scaled < 9_999_999_999.5)
+    d = np.where(ok, np.floor(scaled + 0.5), 1e9).astype(np.int64)
+    g1, rest = np.divmod(d, 1_000_000)
+    g2, g3 = np.divmod(rest, 100)
+    tz = np.where(g3 != 0, _TZ2[g3], np.where(g2 != 0, 2 + _TZ4[g2], 6 + _TZ4[g1]))
+    fixed = (e >= -4) & (e <= 9)
+    key = np.where(fixed, (np.clip(e, -4, 9) + 4) * 10, 140) + (9 - tz)
+    w1, w2, w3 = _W4[g1], _W4[g2], _W2[g3]
+    m = _MASKS[key]
+    out[:, 0] = _CONST0[key] | (np.signbit(x) * np.uint32(_byte(ord('-'), 1)))
+    out[:, 1] = w1 & m[:, 0]
+    out[:, 2] = w2 & m[:, 1]
+    out[:, 3] = w3 & m[:, 2]
+    out[:, 4] = _CONST4[key]
+    out[:, 5] = w1 & m[:, 3]
+    out[:, 6] = w2 & m[:, 4]
+    out[:, 7] = w3 & m[:, 5]
+    out[:, 8:] = 0
+    expo = ok & ~fixed
+    if expo.any():  # e+dd, e-dd, e+ddd
+        r = np.flatnonzero(expo)
+        ae = np.abs(e[r])
+        sign = np.where(e[r] < 0, ord('-'), ord('+'))
+        three = ae >= 100
+        h, t, u = ae // 100 % 10 + 48, ae // 10 % 10 + 48, ae % 10 + 48
+        out[r, 8] = (ord('e') | (sign << 8) | (np.where(three, h, t) << 16) |
+                     (np.where(three, t, u) << 24)).astype(np.uint32)
+        out[r, 9] = np.where(three, u, 0).astype(np.uint32)
+    if not ok.all():
+        _put(out8, np.flatnonzero(np.isnan(x)), b'nan')
+        _put(out8, np.flatnonzero(x == np.inf), b'inf')
+        _put(out8, np.flatnonzero(x == -np.inf), b'-inf')
+        _put(out8, np.flatnonzero((a == 0) & ~np.signbit(x)), b'0')
+        _put(out8, np.flatnonzero((a == 0) & np.signbit(x)), b'-0')
+        for i in np.flatnonzero(regular & ~ok).tolist():
+            _put(out8, np.array([i]), ('%.10g' % float(x[i])).encode('ascii'))
+    return out8
+
+
+def format_int(v, out: Optional[np.ndarray] = None) -> np.ndarray:
+    """Return ``'%d' % i`` of each int64 as (n, 24) bytes, with 0 bytes to be dropped.
+
+    ``out``: (n, 6) uint32 words to write into (byte 0 is left 0 for a separator).
+    """
+    v = np.asarray(v, dtype=np.int64).reshape(-1)
+    n = len(v)
+    if out is None:
+        out = np.zeros((n, 6), dtype=np.uint32)
+    out8 = out.view(np.uint8)
+    if not n:
+        return out8
+    plain = v > np.iinfo(np.int64).min
+    a = np.abs(np.where(plain, v, 0))
+    width = np.maximum(np.searchsorted(_I10, a, side='right'), 1)  # digits of a
+    m = _INT_MASKS[width]
+    out[:, 0] = (v < 0) * np.uint32(_byte(ord('-'), 1))
+    rest = a
+    for j, p in enumerate((10 ** 16, 10 ** 12, 10 ** 8, 10 ** 4, 1)):
+        g, rest = np.divmod(rest, p)
+        out[:, 1 + j] = _W4[g] & m[:, j]
+    for i in np.flatnonzero(~plain).tolist():
+        _put(out8, np.array([i]), str(int(v[i])).encode('ascii'))
+    return out8
+
+
+def csv_rows(stamps: np.ndarray, columns: List[np.ndarray]) -> bytes:
+    """Return the CSV rows, one line per stamp: the stamp as '%d', the columns as '%.10g'."""
+    n = len(stamps)
+    if not n:
+        return b''
+    pieces = [format_int(stamps).view(np.uint32)]
+    for c in columns:  # each field in an array of its own (contiguous), then one join
+        words = format_g10(c).view(np.uint32)
+        words[:, 0] |= np.uint32(ord(','))
+        pieces.append(words)
+    pieces.append(np.full((n, 1), ord('\n'), dtype=np.uint32))
+    return np.hstack(pieces).tobytes().translate(None, b'\x00')
 
 
 class EstimateWriter:
@@ -187,13 +653,13 @@ class EstimateWriter:
             shutil.rmtree(self.bag_path)
         self.csv_path = os.path.join(out, 'replay.csv')
         self.joint = joint
-        self._bag = BagWriter(self.bag_path)
-        self._csv = open(self.csv_path, 'w', encoding='utf-8')
-        self._csv.write(','.join(self.COLUMNS) + '\n')
+        self._bag = BagWriter(self.bag_path, chunk_size=CHUNK_BYTES)
+        self._csv = open(self.csv_path, 'wb')
+        self._csv.write((','.join(self.COLUMNS) + '\n').encode('ascii'))
 
     def write(self, stamps: np.ndarray, table: Dict[str, np.ndarray],
               physical: Dict[str, np.ndarray]) -> None:
-        """Write one block: the estimates' messages and the CSV rows."""
+        """Write one block message by message and row by row (the reference path)."""
         w = self._bag
         has_pos = 'position' in physical
         has_load = 'load_torque' in physical
@@ -210,7 +676,26 @@ class EstimateWriter:
         buf = io.StringIO()
         np.savetxt(buf, rows, fmt='%.10g', delimiter=',')
         lines = buf.getvalue().splitlines()
-        self._csv.write(''.join(f'{ns},{line}\n' for ns, line in zip(stamps.tolist(), lines)))
+        self._csv.write(''.join(f'{ns},{line}\n' for ns, line in
+                                zip(stamps.tolist(), lines)).encode('ascii'))
+
+    def write_block(self, stamps: np.ndarray, table: Dict[str, np.ndarray],
+                    physical: Dict[str, np.ndarray]) -> None:
+        """Write one block with write_columns and the vectorised CSV: what write() writes."""
+        n = len(stamps)
+        if n:
+            w = self._bag
+            lt = np.asarray(stamps, dtype=np.int64)
+            w_hat = physical['velocity']
+            w.write_columns('/velocity', FLOAT, lt, data=w_hat)
+            w.write_columns('/estimate', JOINT, lt, names=[self.joint], stamp_ns=lt,
+                            position=physical.get('position'), velocity=w_hat,
+                            effort=physical.get('load_torque'))
+            for name in ESTIMATED_SIGNALS:
+                if name in physical:
+                    w.write_columns(f'/estimate/{name}', FLOAT, lt, data=physical[name])
+            w.flush()
+        self._csv.write(csv_rows(stamps, [table[c] for c in self.COLUMNS[1:]]))
 
     def close(self) -> None:
         """Finish the bag and the CSV."""
@@ -240,11 +725,14 @@ class ReplaySummary:
         self.every = 1
 
     def table(self, batch, stamps: np.ndarray, positions: np.ndarray,
-              truth: Dict[int, float]) -> Dict[str, np.ndarray]:
-        """Return the block's CSV columns, and account for its errors."""
+              w_true: np.ndarray) -> Dict[str, np.ndarray]:
+        """Return the block's CSV columns, and account for its errors.
+
+        ``w_true``: the true velocity of each estimate (NaN where the bag has none).
+        """
         t = batch.t
         w_hat = batch.physical['velocity']
-        w_true = np.array([truth.pop(ns, math.nan) for ns in stamps.tolist()])
+        w_true = np.asarray(w_true, dtype=float)
         fd = np.full(len(t), math.nan)
         if len(t) and np.any(np.isfinite(positions)):
             tp = np.concatenate([[self.prev[0] if self.prev else math.nan], t])
@@ -309,30 +797,62 @@ class _Progress:
             sys.stderr.flush()
 
 
+METHODS = ('columns', 'messages')
+
+
 def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observer',
            joint_topic: str = '/' + JOINT_TOPIC, plots: bool = True,
-           progress: bool = True) -> dict:
-    """Run the observer over a bag; write estimates (bag, CSV, plot); return the summary."""
+           progress: bool = True, method: str = 'columns', joint: Optional[str] = None) -> dict:
+    """Run the observer over a bag; write estimates (bag, CSV, plot); return the summary.
+
+    ``method``: 'columns' (bulk reading, vectorised assembly and writing) or 'messages'
+    (the per-message reference); they give the same outputs (module docstring).
+    ``joint``: the joint of a many-joint parameter file to run (:func:`replay_joints`
+    runs each).
+    """
+    if method not in METHODS:
+        raise ValueError(f'method: {method!r} is not one of {", ".join(METHODS)}')
     reader = BagReader(bag)
     reader.topics()
-    cfg, used = config_for(reader, config, node)
+    cfg, used = config_for(reader, config, node, joint)
     stream = SampleStream(cfg)
-    source = BagSamples(reader, stream, joint_topic, _Progress(progress))
+    fast = method == 'columns'
+    kind = ColumnSamples if fast else BagSamples
+    source = kind(reader, stream, joint_topic, _Progress(progress))
     summary = ReplaySummary()
+    clock = _Clock()
+    est = stream.estimator
     t0 = time.perf_counter()
     with EstimateWriter(out, cfg['io.joint_name']) as writer:
-        for samples in source.blocks(BLOCK):
-            arrays = _arrays(samples)
-            batch = stream.estimator.process({k: v for k, v in arrays.items()
-                                              if k != 'stamp_ns'})
-            stamps = arrays['stamp_ns'][batch.index]
-            positions = arrays.get('position', np.full(len(samples), math.nan))[batch.index]
-            writer.write(stamps, summary.table(batch, stamps, positions, source.truth),
-                         batch.physical)
+        write = writer.write_block if fast else writer.write
+
+        def finish(done: dict, limit: Optional[int]) -> None:
+            t1 = time.perf_counter()
+            stamps = done['stamps']
+            table = summary.table(done['batch'], stamps, done['positions'],
+                                  source.lookup(stamps, limit))
             if len(stamps):  # truth without an estimate (a skipped sample) is dropped
-                last = int(stamps[-1])
-                for ns in [k for k in source.truth if k < last]:
-                    del source.truth[ns]
+                source.prune(int(stamps[-1]), limit)
+            t2 = time.perf_counter()
+            write(stamps, table, done['batch'].physical)
+            clock.compute += t2 - t1
+            clock.write += time.perf_counter() - t2
+
+        pending = None
+        for arrays in source.chunks(BLOCK, clock):
+            t1 = time.perf_counter()
+            n = len(arrays['t'])
+            batch = est.process({k: v for k, v in arrays.items()
+                                 if k not in ('stamp_ns', 'seq')})
+            done = {'batch': batch, 'stamps': arrays['stamp_ns'][batch.index],
+                    'positions': arrays.get('position', np.full(n, math.nan))[batch.index],
+                    'limit': int(arrays['seq'][-1]) if fast else None}
+            clock.compute += time.perf_counter() - t1
+            if pending is not None:  # its truth is complete once the next block is
+                finish(pending, done['limit'])
+            pending = done
+        if pending is not None:
+            finish(pending, None)
     elapsed = time.perf_counter() - t0
     rep = reader.report
     if summary.n == 0:
@@ -341,14 +861,14 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
                          f'{"; ".join(rep.warnings) or "no warnings"})')
     cert = cfg.design.certificate()
     warnings = list(rep.warnings) + list(cfg.warnings)
-    est = stream.estimator
     finding = inconsistency(est.monitor.state, est.monitor.s, cfg.design.estimate_load)
     if finding:
         warnings.append(finding)
     if not cert.contracting:
         warnings.append(f'the gains do not contract: {cert.reason}')
     s = {
-        'bag': bag, 'config': used, 'observer': cfg.design.model.name,
+        'bag': bag, 'config': used, **({'joint': joint} if joint else {}),
+        'observer': cfg.design.model.name,
         'messages_read': source.messages, 'samples_estimated': summary.n,
         'skipped': dict(sorted(stream.counts.items())),
         'events': dict(sorted(est.events.items())),
@@ -362,6 +882,9 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
         'warnings': warnings, 'elapsed [s]': elapsed,
         'samples_per_s': summary.n / elapsed if elapsed > 0 else None,
         'estimates_bag': writer.bag_path, 'csv': writer.csv_path,
+        'read_path': source.read_path,
+        'time [s]': {'read': clock.read, 'compute': clock.compute, 'write': clock.write},
+        'time_shares': clock.shares(),
     }
     if plots:
         s['plot'] = _plot(out, summary.plot, cfg.motor.kind)

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The parameter schema, as data: every parameter, its type, unit, range and meaning.
 
 This module holds no logic beyond describing values. It is read by
@@ -28,9 +42,15 @@ DRIVES = ('voltage', 'current', 'velocity')
 CURRENT_SOURCES = ('topic', 'effort')
 
 
+class StringList(list):
+    """The type of a string-array parameter in :class:`ParamSpec` (``list`` is double[])."""
+
+
 @dataclass(frozen=True)
 class ParamSpec:
-    """One parameter: name, type (float, int, bool, str, list of float), default, unit, rule.
+    """One parameter: name, type, default, unit, rule.
+
+    Types: float, int, bool, str, list (of floats: double[]), StringList (string[]).
 
     ``low``/``high`` bound numbers (``low_open``: strictly above ``low``); ``choices``
     lists the allowed strings; ``alias_of`` marks an old name kept for files written
@@ -58,7 +78,8 @@ class ParamSpec:
             kind = 'an integer' if self.type is int else 'a finite number'
             return ' and '.join(x for x in (lo, hi) if x) or kind
         return {bool: 'true or false', list: 'a list of floating-point numbers',
-                str: 'a string'}[self.type]
+                str: 'a string', StringList: 'a list of distinct joint names (letters, '
+                'digits, _; starting with a letter)'}[self.type]
 
 
 def _p(name, typ, default, unit, desc, low=-INF, high=INF, choices=(), low_open=False,
@@ -163,6 +184,9 @@ SPECS = [
          '(current_filtered); 1 % of the torque at it is the default disturbance'),
     _pos('sensors.typical_field_current', 1.0, 'A', 'field motor: a typical field current '
          '(the noise of it/iw)'),
+    _p('sensors.typical_armature_voltage', float, 0.0, 'V', 'field motor: a typical armature '
+       'voltage, the operating point at speed of the noise that ut/(Lt iw) passes on (0: '
+       'standstill, Rt x typical_current)'),
     _p('sensors.current_outlier_probability', float, 0.0, '', 'simulator: chance that a '
        'current sample carries an outlier', low=0.0, high=1.0),
     _nonneg('sensors.current_outlier_std', 0.0, 'A', 'simulator: standard deviation of an '
@@ -193,7 +217,11 @@ SPECS = [
     _nonneg('monitor.min_duration', 0.2, 's', 'for at least this long'),
     # node I/O
     _p('io.joint_name', str, 'motor_joint', '', 'joint to read from sensor_msgs/JointState '
-       'and to publish'),
+       'and to publish (one joint; see io.joint_names)'),
+    _p('io.joint_names', StringList, StringList(), '', 'many joints in one node: each has '
+       'its own motor, observer and limits, <joint>.<parameter> (e.g. left_wheel.motor.'
+       'inertia) overriding the shared value for that joint; one JointState in, one out '
+       '(empty: the single joint io.joint_name)'),
     _p('io.current_source', str, 'topic', '', 'topic: currents on std_msgs/Float64 topics '
        '(held, paired by arrival); effort: the armature current is the effort of the '
        'JointState, times io.effort_scale (every sample fully stamped)',
@@ -253,6 +281,23 @@ SPECS = [
 SCHEMA: Dict[str, ParamSpec] = {s.name: s for s in SPECS}
 ALIASES: Dict[str, str] = {s.name: s.alias_of for s in SPECS if s.alias_of}
 
+# What each joint of a many-joint node may set for itself (<joint>.<name>): its motor,
+# sensors, observer, limits and monitor, its current's source, and its simulated drive.
+PER_JOINT_PREFIXES = ('motor.', 'observer.', 'sensors.', 'model_noise.', 'limits.',
+                      'monitor.', 'simulator.voltage.', 'simulator.field_voltage.',
+                      'simulator.load.', 'simulator.current.', 'simulator.velocity.',
+                      'simulator.initial_')
+PER_JOINT_NAMES = ('io.current_source', 'io.effort_scale', 'simulator.drive',
+                   'simulator.current_loop_time_constant', 'simulator.velocity_loop_bandwidth',
+                   'simulator.max_current', 'simulator.seed')
+
+
+def per_joint(name: str) -> bool:
+    """Return whether a joint of a many-joint node may set this parameter for itself."""
+    spec = SCHEMA.get(name)
+    return spec is not None and not spec.alias_of and (
+        name.startswith(PER_JOINT_PREFIXES) or name in PER_JOINT_NAMES)
+
 
 @dataclass(frozen=True)
 class NodeParams:
@@ -311,6 +356,7 @@ PARAMETER_OF: Dict[str, str] = {
     'SensorModel.current_noise_std': 'sensors.current_noise_std',
     'SensorModel.typical_current': 'sensors.typical_current',
     'SensorModel.typical_field_current': 'sensors.typical_field_current',
+    'SensorModel.typical_armature_voltage': 'sensors.typical_armature_voltage',
     'SensorModel.outlier_probability': 'sensors.current_outlier_probability',
     'SensorModel.outlier_std': 'sensors.current_outlier_std',
     'SensorModel.seed': 'simulator.seed',
@@ -337,6 +383,7 @@ PARAMETER_OF: Dict[str, str] = {
 }
 PARAMETER_OF.update({f'Limits.{n.split(".")[1]}': n for n in SCHEMA
                      if n.startswith('limits.')})
+PARAMETER_OF['Limits.sample_period'] = 'observer.sample_period'
 
 # the core's signal names and their SI units (topics, CSV columns, bag fields)
 SIGNAL_UNITS = {
@@ -355,7 +402,7 @@ def markdown_table() -> str:
     rows = ['| parameter | type | default | unit | valid | nodes (runtime) | meaning |',
             '|---|---|---|---|---|---|---|']
     names = {float: 'double', int: 'integer', bool: 'bool', str: 'string',
-             list: 'double[]'}
+             list: 'double[]', StringList: 'string[]'}
     for s in SCHEMA.values():
         default = f'`{s.default!r}`'.replace("'", '') if s.type is not str else f'`{s.default}`'
         nodes = ', '.join(n + (' (yes)' if p.takes_at_runtime(s.name) else '')

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Simulation: the true plant with its drive and sensors, and the observer on top.
 
 :class:`PlantSimulator` advances the true motor (eq. (20) / (27) / (32)):
@@ -43,7 +57,8 @@ class SensorModel:
 
     current_noise_std [A]: white noise on every current; outlier_probability, outlier_std
     [A]: a sample's current gets an extra N(0, outlier_std) with that probability;
-    typical_current, typical_field_current [A]: the operating point for noise
+    typical_current, typical_field_current [A], typical_armature_voltage [V] (0: the
+    standstill voltage Rt x typical_current): the operating point for noise
     linearisations; seed: of the noise generator (a run is reproducible).
     """
 
@@ -54,6 +69,7 @@ class SensorModel:
     outlier_probability: float = 0.0
     outlier_std: float = 0.0
     typical_field_current: float = 1.0
+    typical_armature_voltage: float = 0.0
 
     def __post_init__(self):
         """Check the values."""
@@ -68,6 +84,9 @@ class SensorModel:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0 and math.isfinite(v)):
                 raise FieldError(f'SensorModel.{name}', v, 'must be > 0')
+        v = self.typical_armature_voltage
+        if not (isinstance(v, (int, float)) and math.isfinite(v)):
+            raise FieldError('SensorModel.typical_armature_voltage', v, 'must be finite')
         if not 0.0 <= self.outlier_probability <= 1.0:
             raise FieldError('SensorModel.outlier_probability', self.outlier_probability,
                              'must be in [0, 1]')
@@ -424,16 +443,18 @@ def sample_times(duration: float, dt: float) -> np.ndarray:
     return np.arange(0.0, duration + 0.5 * dt, dt)
 
 
-def run_plant(scenario: Scenario, duration: float, dt: float) -> PlantRun:
+def run_plant(scenario: Scenario, duration: float, dt: float, seed=None) -> PlantRun:
     """Run the scenario for ``duration`` [s], sampled every ``dt`` [s], and measure it.
 
     ``measured`` holds what a drive publishes: the position (quantised), the currents
-    (with noise) and, with a voltage drive, the applied voltages.
+    (with noise) and, with a voltage drive, the applied voltages. ``seed`` (an int or a
+    sequence, as numpy takes it) replaces the sensors' seed: the joints of a many-joint
+    run use [seed, index], as the simulator node does.
     """
     t = sample_times(duration, dt)
     sc = scenario
     sim = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, t0=0.0, drive=sc.drive)
-    rng = np.random.default_rng(sc.sensors.seed)
+    rng = np.random.default_rng(sc.sensors.seed if seed is None else seed)
     names = [n for n in ('position', 'armature_current', 'field_current')
              if n in sc.plant.state_names]
     if sim.smooth:

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Messages in arrival order -> samples: the one path of the live node and the replay.
 
 A :class:`SampleStream` receives the measured signals as they arrive (a JointState's
@@ -9,10 +23,20 @@ subscriptions, the replay from a bag in log-time order; both call the same funct
 with the same times, so their estimates agree.
 
 The topics a design needs are written once, in :func:`input_topics`.
+
+:meth:`SampleStream.assemble` is the same assembly over a whole
+:class:`~dcmotor_observer.bag.ColumnBlock` of a bag (numpy, no Python call per message):
+the samples, skip counts, stamps and times that feeding the block's messages one by one
+in their merged order (``seq``) through :meth:`SampleStream.joint_state` and
+:meth:`SampleStream.scalar` gives, with the held values and the time origin carried from
+block to block (a property test holds the two equal, test_replay_fast).
 """
 
 from collections import Counter
+import math
 from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
 
 from .config import Config
 from .estimator import Estimator
@@ -148,6 +172,7 @@ class SampleStream:
     def joint_state(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
                     efforts: Sequence[float], rx_ns: int) -> Optional[Dict[str, float]]:
         """Take a JointState (stamp 0: use rx_ns); return the sample or None (counted)."""
+        self.estimator.seen(stamp_ns or rx_ns)
         k = self._joint_index(names)
         if k < 0:
             self._skip(f'missing_joint:{self.joint}')
@@ -168,6 +193,7 @@ class SampleStream:
     def scalar(self, name: str, value: float, rx_ns: int) -> Optional[Dict[str, float]]:
         """Take a scalar signal received at rx_ns; return a sample if it is the trigger."""
         if name == self.trigger_topic:
+            self.estimator.seen(rx_ns)
             return self._trigger(rx_ns, {name: float(value)}, rx_ns)
         self.assembler.hold(name, float(value), rx_ns / NS)
         return None
@@ -180,6 +206,141 @@ class SampleStream:
         sample['stamp_ns'] = ns
         self.last_sample = sample
         return sample
+
+    # ------------------------------------------------------------ whole blocks
+    def assemble(self, block, topic_map: Dict[str, str]) -> Dict[str, np.ndarray]:
+        """Assemble the samples of a ColumnBlock: what the messages one by one would give.
+
+        ``block``: a :class:`~dcmotor_observer.bag.ColumnBlock` (the next messages of the
+        merged log-time order: blocks must come in order); ``topic_map``: bag topic ->
+        signal name (:data:`JOINT_TOPIC` or a scalar signal; other topics of the block are
+        ignored). Returns the samples that :meth:`joint_state` / :meth:`scalar` return for
+        the block's messages taken in ``seq`` order, as arrays of equal length: the
+        signals, 't' [s], 'stamp_ns' (int64) and 'seq' (int64, the trigger message's place
+        in the merged order). The skip counts (``skips``, ``period``), the held values,
+        the time origin and ``last_sample`` end as they would.
+
+        Hold semantics: a trigger takes each held signal's latest message before it in the
+        merged order (``np.searchsorted`` on seq, or the one carried from an earlier
+        block); none yet: ``waiting_for:<signal>``; received more than stale_timeout before
+        the trigger (receive times in float seconds, as the assembler compares them):
+        ``stale:<signal>``; the first failing held signal (in ``held`` order) names the
+        reason; the optional load torque is 0 when missing or stale.
+        """
+        trig, held_cols = None, {}
+        for topic, name in topic_map.items():
+            cols = block.topics.get(topic)
+            if cols is None:
+                continue
+            if name == self.trigger_topic:
+                trig = cols
+            else:
+                held_cols[name] = cols
+        values, ns, lt, seq = self._trigger_columns(trig)
+        out = self._hold_columns(values, ns, lt, seq, held_cols)
+        a = self.assembler
+        for name in a.held + a.optional:  # the latest value of every held signal, carried
+            cols = held_cols.get(name)
+            if cols is not None and len(cols):
+                a._latest[name] = (float(cols.data[-1]), int(cols.log_time[-1]) / NS)
+        if len(out['t']):
+            last = {k: (int(v[-1]) if k == 'stamp_ns' else float(v[-1]))
+                    for k, v in out.items() if k != 'seq'}
+            self.last_sample = last
+        return out
+
+    def _skip_many(self, reason: str, count: int) -> None:
+        if count:
+            self.skips[reason] += count
+            self.period[reason] += count
+
+    def _trigger_columns(self, trig):
+        """Return the trigger messages that pass the JointState checks: values, ns, lt, seq.
+
+        The checks depend on the layout only (the names and array lengths), the same for
+        every message of a block: all of a block's JointStates pass or fail together.
+        """
+        empty = np.zeros(0, dtype=np.int64)
+        keys = self.joint_signals if self.trigger_topic == JOINT_TOPIC else \
+            (self.trigger_topic,)
+        none = ({k: np.zeros(0) for k in keys}, empty, empty, empty)
+        if trig is None or not len(trig):
+            return none
+        lt = np.asarray(trig.log_time, dtype=np.int64)
+        seq = np.asarray(trig.seq, dtype=np.int64)
+        values: Dict[str, np.ndarray] = {}
+        if self.trigger_topic != JOINT_TOPIC:
+            self.estimator.seen(lt)
+            values[self.trigger_topic] = np.asarray(trig.data, dtype=float)
+            return values, lt, lt, seq
+        stamp = np.asarray(trig.stamp_ns, dtype=np.int64)
+        ns = np.where(stamp != 0, stamp, lt)
+        self.estimator.seen(ns)  # every JointState, also those skipped below
+        n = len(lt)
+        k = self._joint_index(trig.names or ())
+        if k < 0:
+            self._skip_many(f'missing_joint:{self.joint}', n)
+            return none
+        if 'position' in self.joint_signals:
+            if k >= trig.position.shape[1]:
+                self._skip_many('short_position_array', n)
+                return none
+            values['position'] = np.array(trig.position[:, k], dtype=float)
+        if 'armature_current' in self.joint_signals:
+            if k >= trig.effort.shape[1]:
+                self._skip_many('short_effort_array', n)
+                return none
+            values['armature_current'] = trig.effort[:, k].astype(float) * self.effort_scale
+        return values, ns, lt, seq
+
+    def _hold_columns(self, values, ns, lt, seq, held_cols) -> Dict[str, np.ndarray]:
+        """Join the triggers with the held signals; count the skips; return the samples."""
+        n = len(ns)
+        if n:
+            self.time.seconds(int(ns[0]))  # the first trigger sets the origin
+        t = _seconds_since(ns, self.time.origin_ns)
+        a = self.assembler
+        trx = _rx_seconds(lt)
+        reason = np.zeros(n, dtype=np.int64)  # 0: a sample; 1 + 2i waiting, 2 + 2i stale
+        held_values = {}
+        names = a.held + a.optional
+        for i, name in enumerate(names):
+            cols = held_cols.get(name)
+            carried = a._latest.get(name)
+            if cols is not None and len(cols):
+                j = np.searchsorted(np.asarray(cols.seq, dtype=np.int64), seq) - 1
+                h_lt = np.asarray(cols.log_time, dtype=np.int64)
+                h_data = np.asarray(cols.data, dtype=float)
+            else:
+                j = np.full(n, -1, dtype=np.int64)
+                h_lt, h_data = np.zeros(1, dtype=np.int64), np.zeros(1)
+            inside = j >= 0
+            jj = np.maximum(j, 0)
+            c_val, c_rx = carried if carried is not None else (math.nan, math.nan)
+            value = np.where(inside, h_data[jj], c_val)
+            rx = np.where(inside, _rx_seconds(h_lt)[jj], c_rx)
+            have = inside | (carried is not None)
+            stale = _older(trx, rx, have, a.stale_timeout, lt, h_lt, j, c_rx)
+            if name in a.optional:
+                held_values[name] = np.where(have & ~stale, value, 0.0)
+                continue
+            held_values[name] = value
+            free = reason == 0
+            reason[free & ~have] = 1 + 2 * i
+            reason[free & have & stale] = 2 + 2 * i
+        if reason.any():
+            counts = np.bincount(reason, minlength=1 + 2 * len(names))
+            for i, name in enumerate(names):
+                self._skip_many(f'waiting_for:{name}', int(counts[1 + 2 * i]))
+                self._skip_many(f'stale:{name}', int(counts[2 + 2 * i]))
+        ok = reason == 0
+        out = {k: v[ok] for k, v in values.items()}
+        out['t'] = t[ok]
+        for name in names:
+            out[name] = held_values[name][ok]
+        out['stamp_ns'] = ns[ok]
+        out['seq'] = seq[ok]
+        return out
 
     def process_one(self, sample: Dict[str, float]) -> Optional[Dict[str, float]]:
         """Estimate from one assembled sample; None when skipped (counted)."""
@@ -203,3 +364,50 @@ class SampleStream:
     def counts(self) -> Counter:
         """Return every skip reason with its count (message level and sample level)."""
         return self.skips + self.estimator.counts.skipped
+
+
+_EXACT = 2 ** 53  # integers below this are exact in float64 (and Python divides them so)
+_SAFE = 2 ** 62  # int64 differences of values below this do not overflow
+
+
+def _seconds_since(ns: np.ndarray, origin: Optional[int]) -> np.ndarray:
+    """Return (ns - origin) / NS [s] for int64 ns: :meth:`TimeBase.seconds` of each.
+
+    Python divides integers below 2**53 as float64 numbers (one correctly rounded
+    division, as numpy's); larger differences are divided exactly in Python.
+    """
+    if not len(ns):
+        return np.zeros(0)
+    if np.all((ns > -_SAFE) & (ns < _SAFE)) and abs(origin) < _SAFE:
+        d = ns - np.int64(origin)
+        t = d.astype(float) / NS
+        big = np.flatnonzero((d > _EXACT) | (d < -_EXACT))
+    else:
+        t = np.zeros(len(ns))
+        big = np.arange(len(ns))
+    for k in big.tolist():
+        t[k] = (int(ns[k]) - origin) / NS
+    return t
+
+
+def _rx_seconds(lt: np.ndarray) -> np.ndarray:
+    """Return lt / NS [s] within 2 ulp of Python's correctly rounded ``int / NS``."""
+    q, r = np.divmod(np.asarray(lt, dtype=np.int64), NS)
+    return q.astype(float) + r / NS
+
+
+def _older(trx, rx, have, limit, lt, h_lt, j, c_rx) -> np.ndarray:
+    """Return ``t_rx - rx > limit`` as the assembler computes it (Python floats of ns / NS).
+
+    Computed from the approximate seconds; where the difference is within a few ulp of
+    the limit, again exactly as the assembler does.
+    """
+    with np.errstate(invalid='ignore'):
+        age = trx - rx
+        stale = age > limit
+        band = 8 * np.finfo(float).eps * (np.maximum(np.abs(trx), np.abs(rx)) + np.abs(age))
+        near = have & ~(np.abs(age - limit) > band)
+    for k in np.flatnonzero(near).tolist():
+        held_rx = int(h_lt[j[k]]) / NS if j[k] >= 0 else c_rx
+        stale[k] = int(lt[k]) / NS - held_rx > limit
+    return stale

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The benchmark scripts work (quick mode); their numbers are not asserted (no timing tests).
 
 Also the peers' tuning: a pick on the edge of its grid fails, an optimum beyond the first
@@ -52,8 +66,8 @@ def test_benchmarks_quick_mode_writes_a_full_report(tmp_path):
         row = next(line for line in results if line.startswith(f'| {name}'))
         cells = [c.strip() for c in row.strip('|').split('|')]
         assert len(cells) == 9, row  # scenario, package, predicted, peak, paper, 4 peers
-        assert all(re.fullmatch(r'[-+0-9.e]+ / [-+0-9.e]+', c) for c in cells[1:2] + cells[4:6]
-                   + cells[8:]), row
+        scored = [1, 4, 8] if name == 'field, sensorless' else [1, 4, 5, 6, 7, 8]
+        assert all(re.fullmatch(r'[-+0-9.e]+ / [-+0-9.e]+', cells[k]) for k in scored), row
         assert all(math.isfinite(float(c)) and float(c) > 0 for c in cells[2:4]), row
         assert any(line.startswith(f'| {name}') for line in verdict)
         tuned = [line for line in picks if line.startswith(f'| {name}')]
@@ -69,6 +83,17 @@ def test_benchmarks_quick_mode_writes_a_full_report(tmp_path):
     for node in ('relay', 'observer', 'observer, estimate only'):
         row = next(line for line in live.splitlines() if line.startswith(f'| single | {node} |'))
         assert 'nan' not in row and '/2000 |' in row, row
+    # many joints: real node processes, every estimate of every joint counted
+    joints = _section(text, '## Many joints in one node', '## Replay speed')
+    for name in ('one joint', 'six joints', 'six nodes'):
+        row = next(line for line in joints.splitlines() if line.startswith(f'| {name} |'))
+        cells = [c.strip() for c in row.strip('|').split('|')]
+        assert float(cells[1]) > 0 and cells[3].endswith(' of 3001'), row
+    assert re.search(r'Six joints in one node cost [0-9.]+ x one joint', joints)
+    # replay speed: the three ways side by side on one bag, the same CSV
+    speed = text[text.index('## Replay speed'):]
+    assert re.search(r'\| \(c\) / \(a\) \| [0-9.e-]+ \|', speed), speed
+    assert '| CSV of (b) and (c) byte-equal | True |' in speed, speed
 
 
 def test_a_pick_on_the_edge_of_its_grid_fails():
@@ -85,17 +110,22 @@ def test_a_pick_on_the_edge_of_its_grid_fails():
 def test_an_optimum_beyond_the_grid_is_found_by_extending_it():
     pick = peers.grid_search(lambda q: (math.log10(q) - 3.3) ** 2,
                              [peers.LogGrid('q', 1.0, 100.0, 4)])
-    assert pick.values['q'] == pytest.approx(10 ** 3.25) and not pick.saturated
+    assert pick.values['q'] == pytest.approx(10 ** 3.25) and not pick.flat
     grid = pick.grids[0].values()
     assert grid[0] < pick.values['q'] < grid[-1]
 
 
 def test_a_score_flat_beyond_an_end_is_accepted_and_named():
-    """A load noise best at 0: the score stops changing below some value; accepted as such."""
+    """A load noise best at 0: the score levels off below some value; the pick is where."""
     pick = peers.grid_search(lambda q: 1.0 + q, [peers.LogGrid('q', 1e-3, 1.0, 4)])
-    assert pick.saturated == {'q': 'low'}
-    # but only after an extension has shown it: a first grid's end is never accepted
-    assert pick.grids[0].values()[0] < 1e-3
+    assert pick.flat == {'q': 'below'}
+    grid = pick.grids[0].values()
+    assert grid[0] < 1e-3  # the first grid's end did not show it: it was extended
+    assert grid[0] < pick.values['q'] < grid[-1]
+    assert pick.score <= 1.001 * (1.0 + grid[0])
+    # flat everywhere: no end shows where it levels off, so it is refused
+    with pytest.raises(peers.EdgeError, match='does not level off'):
+        peers.grid_search(lambda q: 1.0, [peers.LogGrid('q', 1.0, 10.0, 4)], max_extensions=1)
 
 
 def test_the_peers_follow_a_ramp():

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The configuration: schema as data, parameter files read as rcl reads them, building."""
 
 import glob
@@ -9,17 +23,18 @@ import pytest
 
 from conftest import CONFIG, config_path, ROOT
 from dcmotor_observer import paramfile
-from dcmotor_observer.config import build, load_config, manual_gains_of
+from dcmotor_observer.config import build, load_config, load_joints, manual_gains_of
 from dcmotor_observer.schema import ALIASES, markdown_table, NODES, PARAMETER_OF, SCHEMA
 
 
 @pytest.mark.parametrize('path', sorted(glob.glob(os.path.join(CONFIG, '*.yaml'))))
 def test_every_shipped_config_builds_contracts_and_has_no_warning(path):
-    cfg = load_config(path)
-    assert cfg.design.certificate().contracting
-    assert cfg.motor.kind in ('armature', 'series', 'field')
-    assert cfg.warnings == ()
-    assert cfg.prediction.finite
+    """Every joint of every file (a single-joint file is one joint)."""
+    for cfg in load_joints(path).values():
+        assert cfg.design.certificate().contracting
+        assert cfg.motor.kind in ('armature', 'series', 'field')
+        assert cfg.warnings == ()
+        assert cfg.prediction.finite
 
 
 def test_node_section_overrides_everyone_section(tmp_path):

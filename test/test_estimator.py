@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """Estimator: the one per-sample definition, its vectorisation, the gate and the monitor."""
 
 from dataclasses import replace
@@ -10,9 +24,9 @@ import pytest
 from conftest import config_path
 from dcmotor_observer.config import load_config
 from dcmotor_observer.design import ObserverDesign
-from dcmotor_observer.estimator import Estimator, Limits, MonitorSettings
+from dcmotor_observer.estimator import Estimator, Limits, missing_samples, MonitorSettings
 from dcmotor_observer.motors import make_observer_model, MotorParameters
-from dcmotor_observer.stream import SampleAssembler
+from dcmotor_observer.stream import SampleAssembler, SampleStream
 
 CTMS = MotorParameters('armature', Rt=1.0, Lt=0.5, J=0.01, Bv=0.1, K=0.01)
 SERIES = MotorParameters('series', Rt=7.2, Lt=0.917, J=7.046e-4, Bv=0.004, Laf=0.1236)
@@ -141,6 +155,39 @@ def test_after_a_nonfinite_state_the_batch_restarts_as_live_does():
     assert batch.events == one.events
 
 
+def test_samples_lost_before_the_node_are_counted_from_the_stamps():
+    """Issue: on a loaded machine DDS dropped 18 % of the samples and nothing said so."""
+    ns = np.arange(100, dtype=np.int64) * 1_000_000 + 5 * 10 ** 18  # 1 kHz, epoch stamps
+    keep = np.ones(100, dtype=bool)
+    keep[[10, 11, 12, 40]] = False  # 4 lost
+    jitter = np.random.default_rng(0).integers(-200_000, 200_000, 100)
+    ns = (ns + jitter)[keep]
+    one, many = _est(), _est()
+    for k in ns.tolist():
+        one.seen(k)
+    many.seen(ns[:50])
+    many.seen(ns[50:])
+    assert one.counts.missing == many.counts.missing == 4
+    assert missing_samples(np.array([1e-3, 1.4e-3, 1.6e-3, 3e-3, 0.1]), 1e-3, np).tolist() \
+        == [0, 0, 1, 2, 99]
+    gap = _est()
+    gap.seen(0)
+    gap.seen(600_000_000)  # a silence over max_gap (0.5 s): gap_reinit, not lost samples
+    gap.seen(599_000_000)  # a step back: nothing
+    assert gap.counts.missing == 0
+
+
+def test_a_message_skipped_by_the_stream_is_not_a_missing_sample():
+    cfg = load_config(config_path('ctms_current_fed.yaml'))
+    stream = SampleStream(cfg)
+    for k in range(1, 8):
+        name = 'other_joint' if k in (3, 4) else 'motor_joint'  # skipped, not lost
+        stream.joint_state(k * 1_000_000, [name], [0.0], [], k * 1_000_000)
+    stream.joint_state(10 * 1_000_000, ['motor_joint'], [0.0], [], 0)  # 8 and 9 lost
+    assert stream.counts['missing_joint:motor_joint'] == 2
+    assert stream.estimator.counts.missing == 2
+
+
 def test_an_overflowing_single_sample_estimate_is_skipped_and_restarted_not_raised():
     # math.exp raises OverflowError where numpy gives inf: the live path must not raise
     e = _est(SERIES)
@@ -238,6 +285,7 @@ def test_property_the_batch_equals_the_single_sample_definition(pm, n, gate, dat
     assert [i for i, x in enumerate(ones) if x is not None] == list(r.index)
     assert batch_e.counts.skipped == one_e.counts.skipped
     assert batch_e.events == one_e.events
+    assert batch_e.counts.missing == one_e.counts.missing
     for j, i in enumerate(r.index):
         scale = 1.0 + float(np.max(np.abs(r.states[j])))  # rounding of the largest state
         for k, v in r.physical.items():

@@ -1,10 +1,26 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """The demo: simulator and observer as two processes, compared against the truth.
 
 ``ros2 run dcmotor_observer demo`` (or ``python -m dcmotor_observer.nodes.demo``)
 starts the simulator and the observer node with one parameter file, listens
 to the simulator's truth and the observer's estimate, and after
 ``--duration`` seconds prints the velocity-estimate error and the
-certificate, and writes ``demo.csv`` and ``demo.png``.
+certificate, and writes ``demo.csv`` and ``demo.png``. A file with ``io.joint_names``
+(or ``--joints N``) runs every joint in one simulator and one observer, and prints
+each joint's error.
 
 DDS discovery stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST)
 unless you set that variable yourself.
@@ -16,6 +32,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Dict
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
@@ -27,20 +44,23 @@ from rclpy.node import Node  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from .conversions import SENSOR_QOS, stamp_ns  # noqa: E402
-from ..config import load_config  # noqa: E402
+from .runner import make_executor  # noqa: E402
+from .. import paramfile  # noqa: E402
+from ..config import load_joints  # noqa: E402
 from ..errors import eigenvalues_text  # noqa: E402
 from ..paths import config_file  # noqa: E402
 from ..report import disturbance_report  # noqa: E402
 
 
 class Monitor(Node):
-    """Collect truth and estimate by stamp, and the observer's diagnostics."""
+    """Collect truth and estimate of every joint by stamp, and the observer's diagnostics."""
 
     def __init__(self):
         """Subscribe to true_state, estimate and /diagnostics."""
         super().__init__('demo_monitor')
-        self.truth, self.estimate = {}, {}
-        self.diagnostics = None
+        self.truth: Dict[str, Dict[int, float]] = {}
+        self.estimate: Dict[str, Dict[int, float]] = {}
+        self.diagnostics: Dict[str, object] = {}
         self.last_truth = None
         q = SENSOR_QOS
         self.create_subscription(JointState, 'true_state', self._truth, q)
@@ -48,49 +68,95 @@ class Monitor(Node):
         self.create_subscription(DiagnosticArray, '/diagnostics', self._diag, 10)
 
     def _truth(self, m):
-        self.truth[stamp_ns(m.header.stamp)] = m.velocity[0]
+        ns = stamp_ns(m.header.stamp)
+        for name, w in zip(m.name, m.velocity):
+            self.truth.setdefault(name, {})[ns] = w
         self.last_truth = time.monotonic()
 
     def _estimate(self, m):
-        self.estimate[stamp_ns(m.header.stamp)] = m.velocity[0]
+        ns = stamp_ns(m.header.stamp)
+        for name, w in zip(m.name, m.velocity):
+            self.estimate.setdefault(name, {})[ns] = w
 
     def _diag(self, m):
         # keep the diagnostics seen while the simulation runs (after it, they go STALE)
         running = self.last_truth is not None and time.monotonic() - self.last_truth < 0.2
         for st in m.status:
             if 'velocity observer' in st.name and running:
-                self.diagnostics = st
+                self.diagnostics[st.hardware_id] = st
 
 
-def _node_cmd(module: str, params_file: str, extra):
-    return [sys.executable, '-m', f'dcmotor_observer.nodes.{module}', '--ros-args',
-            '--params-file', params_file] + sum((['-p', e] for e in extra), [])
+def _value(status, key: str) -> str:
+    """Return a diagnostic value of the observer's last status while running ('-': none)."""
+    if status is None:
+        return '-'
+    return next((kv.value for kv in status.values if kv.key == key), '-')
 
 
-def run_demo(config: str, duration: float, out: str, settle: float = 0.5) -> dict:
-    """Run the demo; return the summary it prints."""
-    cfg = load_config(config, 'observer')
-    cert = cfg.design.certificate()
+def _node_cmd(module: str, params_file: str, extra, executor: str):
+    return [sys.executable, '-m', f'dcmotor_observer.nodes.{module}', '--executor', executor,
+            '--ros-args', '--params-file', params_file] + sum((['-p', e] for e in extra), [])
+
+
+def joints_file(config: str, joints: int, out: str) -> str:
+    """Write a parameter file for ``joints`` copies of a single-joint config; return its path.
+
+    The joints are joint_1 ... joint_N; joint k's inertia is (1 + 0.1 (k - 1)) times the
+    file's, so every joint is a motor of its own; the current travels as the JointState's
+    effort (one stamped message for all joints).
+    """
+    params = paramfile.load(config)
+    if params.get('io.joint_names'):
+        raise ValueError(f'--joints: {config} already lists joints '
+                         f'({", ".join(params["io.joint_names"])}); give a single-joint file')
+    values, _ = paramfile.validate(params)
+    names = [f'joint_{k}' for k in range(1, joints + 1)]
+    params['io.joint_names'] = names
+    params['io.current_source'] = 'effort'
+    for k, name in enumerate(names):
+        if k:
+            params[f'{name}.motor.inertia'] = values['motor.inertia'] * (1.0 + 0.1 * k)
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(os.path.abspath(out), 'joints.yaml')
+    with open(path, 'w', encoding='utf-8') as f:
+        f.write(paramfile.dump_values(params, header=f'{joints} joints from {config} '
+                                                     '(written by the demo)'))
+    return path
+
+
+def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
+             executor: str = 'events', joints: int = 0) -> dict:
+    """Run the demo; return the summary it prints.
+
+    executor: 'events' or 'single', for both nodes and the demo's own listener;
+    joints > 0: that many joints from the single-joint ``config`` (:func:`joints_file`).
+    """
     for name in ('demo.csv', 'demo.png'):  # a failed run must not leave an old result
         path = os.path.join(out, name)
         if os.path.exists(path):
             os.remove(path)
+    if joints:
+        config = joints_file(config, joints, out)
+    configs = load_joints(config, 'observer')
+    cfg = next(iter(configs.values()))
     rclpy.init()
     mon = Monitor()
     env = dict(os.environ)
-    procs = [subprocess.Popen(_node_cmd('observer_node', config, []), env=env)]
+    ex = make_executor(executor)
+    ex.add_node(mon)
+    procs = [subprocess.Popen(_node_cmd('observer_node', config, [], executor), env=env)]
     # the observer first, so that it is listening when the first sample comes
-    deadline = time.monotonic() + 20.0
+    deadline = time.monotonic() + 60.0
     while time.monotonic() < deadline and mon.count_publishers('estimate') == 0:
-        rclpy.spin_once(mon, timeout_sec=0.05)
+        ex.spin_once(timeout_sec=0.05)
     procs.append(subprocess.Popen(_node_cmd('simulator_node', config,
                                             [f'simulator.duration:={duration}',
-                                             'simulator.wait_for_truth_subscriber:=true']),
-                                  env=env))
+                                             'simulator.wait_for_truth_subscriber:=true'],
+                                            executor), env=env))
     try:
-        end = time.monotonic() + duration / cfg['simulator.speed'] + 30.0
+        end = time.monotonic() + duration / cfg['simulator.speed'] + 60.0
         while time.monotonic() < end:
-            rclpy.spin_once(mon, timeout_sec=0.01)
+            ex.spin_once(timeout_sec=0.01)
             if mon.last_truth is not None and time.monotonic() - mon.last_truth > 1.0:
                 break  # the simulation has finished
             for p in procs:
@@ -105,26 +171,55 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5) -> dic
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 p.kill()
+        ex.remove_node(mon)
         mon.destroy_node()
         rclpy.try_shutdown()
-    keys = sorted(set(mon.truth) & set(mon.estimate))
-    if not keys:
-        raise RuntimeError('no estimate matched the truth: did the nodes start? '
-                           f'({len(mon.truth)} truth, {len(mon.estimate)} estimates)')
-    t = (np.array(keys) - keys[0]) * 1e-9
-    w = np.array([mon.truth[k] for k in keys])
-    w_hat = np.array([mon.estimate[k] for k in keys])
+    rows, tables = [], {}
+    for joint, jcfg in configs.items():
+        truth, est = mon.truth.get(joint, {}), mon.estimate.get(joint, {})
+        keys = sorted(set(truth) & set(est))
+        if not keys:
+            raise RuntimeError(f'no estimate of {joint} matched the truth: did the nodes '
+                               f'start? ({len(truth)} truth, {len(est)} estimates)')
+        t = (np.array(keys) - keys[0]) * 1e-9
+        w = np.array([truth[k] for k in keys])
+        w_hat = np.array([est[k] for k in keys])
+        tables[joint] = (t, w, w_hat)
+        rows.append(_joint_summary(joint, jcfg, t, w, w_hat, len(truth), settle,
+                                   mon.diagnostics.get(joint)))
+    os.makedirs(out, exist_ok=True)
+    csv = os.path.join(out, 'demo.csv')
+    with open(csv, 'w', encoding='utf-8') as f:
+        f.write('joint,t,omega,omega_hat,error\n')
+        for joint, (t, w, w_hat) in tables.items():
+            for row in zip(t, w, w_hat, w_hat - w):
+                f.write(joint + ',' + ','.join(f'{x:.10g}' for x in row) + '\n')
+    from ..plots import overview
+    first = next(iter(tables))
+    t, w, w_hat = tables[first]
+    png = overview(os.path.join(out, 'demo.png'), {'t': t, 'omega': w, 'omega_hat': w_hat},
+                   f'{cfg.motor.kind} motor, live nodes' + (f', {first}' if joints else ''))
+    if len(rows) == 1:
+        return {'config': config, **rows[0], 'plot': png, 'csv': csv}
+    out_rows = {'config': config}
+    for r in rows:
+        j = r.pop('joint')
+        out_rows[j] = (f'{r["samples_estimated"]} of {r["samples_truth"]} samples, RMSE '
+                       f'after {settle:g} s {r[f"velocity_rmse_after_{settle:g}s [rad/s]"]:.3g} '
+                       f'rad/s (predicted noise {r["predicted_velocity_noise_std [rad/s]"]:.3g}), '
+                       f'certified rate {r["certified_rate [1/s]"]:.3g} 1/s; {r["diagnostics"]}')
+    out_rows.update({'plot': png + f' ({first})', 'csv': csv})
+    return out_rows
+
+
+def _joint_summary(joint, cfg, t, w, w_hat, n_truth, settle, d) -> dict:
+    """Return the summary of one joint (the demo's printout of a single joint)."""
+    cert = cfg.design.certificate()
     err = w_hat - w
     late = t >= settle
-    os.makedirs(out, exist_ok=True)
-    np.savetxt(os.path.join(out, 'demo.csv'), np.column_stack([t, w, w_hat, err]),
-               delimiter=',', header='t,omega,omega_hat,error', comments='', fmt='%.10g')
-    from ..plots import overview
-    png = overview(os.path.join(out, 'demo.png'), {'t': t, 'omega': w, 'omega_hat': w_hat},
-                   f'{cfg.motor.kind} motor, live nodes')
-    d = mon.diagnostics
     return {
-        'config': config, 'samples_truth': len(mon.truth), 'samples_estimated': len(keys),
+        'joint': joint, 'samples_truth': n_truth, 'samples_estimated': len(t),
+        'samples_missing_by_stamps': _value(d, 'samples.missing_by_stamps'),
         'velocity_rmse [rad/s]': float(np.sqrt(np.mean(err ** 2))),
         f'velocity_rmse_after_{settle:g}s [rad/s]': float(np.sqrt(np.mean(err[late] ** 2)))
         if np.any(late) else float('nan'),
@@ -138,7 +233,6 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5) -> dic
         **{k: v for k, v in disturbance_report(cfg, cert).items()
            if k == 'disturbance_bound'},
         'diagnostics': d.message if d is not None else 'none received while running',
-        'plot': png, 'csv': os.path.join(out, 'demo.csv'),
     }
 
 
@@ -149,9 +243,20 @@ def main(argv=None) -> None:
                    help='parameter file, or the name of a shipped one (config/)')
     p.add_argument('--duration', type=float, default=5.0, help='simulated seconds')
     p.add_argument('--out', default='demo_out', help='folder for demo.csv and demo.png')
+    p.add_argument('--executor', choices=('events', 'single'), default='events',
+                   help='rclpy executor of the nodes and the demo (events: about 5x cheaper '
+                        'per message, so a loaded 2-core machine keeps up at 1 kHz)')
+    p.add_argument('--joints', type=int, default=0,
+                   help='run N joints in one simulator and one observer, from the '
+                        'single-joint --config (each a motor of its own)')
     args = p.parse_args(argv)
+    if args.joints < 0 or args.joints > 64:
+        sys.stderr.write(f'error: --joints: {args.joints} must be between 1 and 64 (0: the '
+                         'file as it is)\n')
+        sys.exit(2)
     try:
-        summary = run_demo(config_file(args.config), args.duration, args.out)
+        summary = run_demo(config_file(args.config), args.duration, args.out,
+                           executor=args.executor, joints=args.joints)
     except (ValueError, RuntimeError) as e:
         sys.stderr.write(f'error: {e}\n')
         sys.exit(2)

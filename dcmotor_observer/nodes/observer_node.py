@@ -1,7 +1,24 @@
-"""The observer node: measured topics in, contraction-certified velocity estimate out.
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The observer node: measured topics in, contraction-certified velocity estimates out.
+
+One joint (``io.joint_name``) or many (``io.joint_names``: each with its own motor,
+observer, limits and certificate, see :mod:`dcmotor_observer.joints`).
 
 Subscribes (sensor-data QoS, all remappable):
-  joint_states      sensor_msgs/JointState  position [rad] of io.joint_name (the trigger);
+  joint_states      sensor_msgs/JointState  position [rad] of each joint (the trigger);
                                             effort = armature current [A / io.effort_scale]
                                             with io.current_source: effort
   armature_current  std_msgs/Float64 [A]    (io.current_source: topic; the trigger of the
@@ -10,16 +27,19 @@ Subscribes (sensor-data QoS, all remappable):
   armature_voltage  std_msgs/Float64 [V]    (observer.model: full)
   field_voltage     std_msgs/Float64 [V]    (field motor)
   load_torque       std_msgs/Float64 [N*m]  known load, optional (default 0)
+  (many joints: the Float64 inputs are <joint>/armature_current, ...)
 Publishes:
-  velocity          std_msgs/Float64 [rad/s] (io.publish_velocity)
   estimate          sensor_msgs/JointState  position [rad], velocity [rad/s], effort =
                                             estimated load [N*m] (estimate_load), stamped
-                                            with the measurement time
+                                            with the measurement; many joints: every joint
+                                            estimated from one input message, in one message
+  velocity          std_msgs/Float64 [rad/s] (one joint; io.publish_velocity)
   estimate/<signal> std_msgs/Float64: the currents [A] and load torque [N*m] the model
-                    estimates (io.publish_signal_estimates); only those it has
-  /diagnostics      diagnostic_msgs/DiagnosticArray
-Service:
-  ~/reset           std_srvs/Trigger: re-initialise from the latest measurements
+                    estimates (one joint; io.publish_signal_estimates)
+  /diagnostics      diagnostic_msgs/DiagnosticArray, one status per joint
+Services:
+  ~/reset           std_srvs/Trigger: re-initialise every joint from its latest measurement
+  ~/<joint>/reset   std_srvs/Trigger: the same for one joint (many joints)
 
 Every sample goes through :class:`dcmotor_observer.stream.SampleStream` and the
 :class:`~dcmotor_observer.estimator.Estimator`, the same code the offline replay runs.
@@ -28,7 +48,7 @@ The node only translates messages and parameters.
 
 import functools
 import math
-from typing import Dict, Optional
+from typing import Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
@@ -44,11 +64,49 @@ from .conversions import certificate_values, estimate_joint_state, kv, LEVEL_NAM
 from .params import StartupError
 from .runner import main_for, StopFlag
 from ..config import build, Config, manual_gains_of
+from ..joints import joint_values, split_name
 from ..report import disturbance_report, inconsistency, noise_report
-from ..schema import NODES, SCHEMA
-from ..stream import ESTIMATED_SIGNALS, JOINT_TOPIC, SampleStream
+from ..schema import NODES, per_joint, SCHEMA
+from ..stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
 NODE = NODES['observer']
+
+
+class Channel:
+    """One joint of the node: its configuration, certificate, stream and counters."""
+
+    def __init__(self, joint: str, cfg: Config, cert, prefix: str):
+        """Set up the joint's stream; ``prefix``: its own topics' prefix ('' or 'joint/')."""
+        self.joint, self.prefix = joint, prefix
+        self.stream = SampleStream(cfg)
+        self.cfg, self.cert, self.reports = cfg, cert, _report_fields(cfg, cert)
+        self.rx_counts: Dict[str, int] = dict.fromkeys(self.stream.topics, 0)
+        self.last_rx: Dict[str, float] = {}
+        self.published = 0
+        self.missing_reported = 0  # estimator.counts.missing at the last diagnostics
+
+    def configure(self, cfg: Config, cert) -> None:
+        """Apply an accepted configuration from the next sample on, keeping the estimate."""
+        self.cfg, self.cert, self.reports = cfg, cert, _report_fields(cfg, cert)
+        self.stream.reconfigure(cfg)
+
+    def topic(self, name: str) -> str:
+        """Return the topic of one of the joint's inputs (joint_states is shared)."""
+        return name if name == JOINT_TOPIC else self.prefix + name
+
+
+def _report_fields(cfg: Config, cert) -> dict:
+    out = dict(noise_report(cfg))
+    out.update(disturbance_report(cfg, cert))
+    return out
+
+
+def _check_contraction(joint: str, cfg: Config, cert, multi: bool) -> None:
+    where = f'joint {joint}: ' if multi else ''
+    if not cert.contracting and not cfg['observer.allow_non_contracting']:
+        raise StartupError(
+            f'{where}the configured gains do not contract: {cert.reason}. Fix the gains, or '
+            'set observer.allow_non_contracting: true to run anyway (diagnostics will WARN)')
 
 
 class ObserverNode(Node):
@@ -58,52 +116,61 @@ class ObserverNode(Node):
                  **kwargs):
         """Declare the parameters, check the gains, and wire the topics."""
         super().__init__(node_name, **kwargs)
-        cfg = params.load(self, NODE)
+        configs = params.load_joints(self, NODE)
         self._values = params.values(self, NODE)
-        cert = cfg.design.certificate()
-        if not cert.contracting and not cfg['observer.allow_non_contracting']:
-            raise StartupError(
-                f'the configured gains do not contract: {cert.reason}. Fix the gains, or set '
-                'observer.allow_non_contracting: true to run anyway (diagnostics will WARN)')
-        if not cert.contracting:
-            self.get_logger().warn(f'running with non-contracting gains: {cert.reason}')
-        self._cfg, self._cert = cfg, cert
-        self._reports = self._report_fields(cfg, cert)
-        self._pending: Optional[tuple] = None
-        self._joint = cfg['io.joint_name']
-        self.stream = SampleStream(cfg)
-        self.estimator = self.stream.estimator
-        self._rx_counts: Dict[str, int] = dict.fromkeys(self.stream.topics, 0)
-        self._last_rx: Dict[str, float] = {}
-        self.published = 0
+        self.multi = len(configs) > 1 or bool(self._values['io.joint_names'])
+        self.joints = tuple(configs)
+        self.channels: Dict[str, Channel] = {}
+        for joint, cfg in configs.items():
+            cert = cfg.design.certificate()
+            _check_contraction(joint, cfg, cert, self.multi)
+            if not cert.contracting:
+                self.get_logger().warn(f'{joint}: running with non-contracting gains: '
+                                       f'{cert.reason}')
+            self.channels[joint] = Channel(joint, cfg, cert, f'{joint}/' if self.multi else '')
+        first = self.channels[self.joints[0]]
+        self.stream, self.estimator = first.stream, first.stream.estimator  # one joint
+        self._pending: Optional[Tuple[dict, Dict[str, tuple]]] = None
+        self.published = 0  # estimate messages
 
         qos = SENSOR_QOS
         # Held inputs are subscribed before the trigger: when both are pending, the
         # executor takes them in this order, so a sample gets the values sent with it.
-        for name in self.stream.held_topics:
-            self.create_subscription(Float64, name, functools.partial(self._on_scalar, name),
-                                     qos)
-        trigger = self.stream.trigger_topic
-        if trigger == JOINT_TOPIC:
+        for ch in self.channels.values():
+            for name in ch.stream.held_topics:
+                self.create_subscription(Float64, ch.topic(name),
+                                         functools.partial(self._on_scalar, ch, name), qos)
+        self._joint_channels = [ch for ch in self.channels.values()
+                                if ch.stream.trigger_topic == JOINT_TOPIC]
+        for ch in self.channels.values():
+            trigger = ch.stream.trigger_topic
+            if trigger != JOINT_TOPIC:
+                self.create_subscription(Float64, ch.topic(trigger),
+                                         functools.partial(self._on_scalar, ch, trigger), qos)
+        if self._joint_channels:
             self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, qos)
-        else:
-            self.create_subscription(Float64, trigger,
-                                     functools.partial(self._on_scalar, trigger), qos)
-        self._pub_velocity = self.create_publisher(Float64, 'velocity', qos)
         self._pub_estimate = self.create_publisher(JointState, 'estimate', qos)
-        self._pub_scalar = {name: self.create_publisher(Float64, f'estimate/{name}', qos)
-                            for name in self._estimated(cfg)}
-        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self._out, self._out_estimate = Float64(), JointState()  # reused: publish copies
+        if not self.multi:
+            self._pub_velocity = self.create_publisher(Float64, 'velocity', qos)
+            self._pub_scalar = {name: self.create_publisher(Float64, f'estimate/{name}', qos)
+                                for name in self._estimated(first.cfg)}
+        self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
-        self._diag_period = cfg['io.diagnostic_period']
+        if self.multi:
+            for joint in self.joints:
+                self.create_service(Trigger, f'~/{joint}/reset',
+                                    functools.partial(self._on_reset, joints=(joint,)))
+        self._diag_period = first.cfg['io.diagnostic_period']
         self.create_timer(self._diag_period, self.publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
-        model = cfg.design.model
-        self.get_logger().info(
-            f'{model.name} observer ({cfg.motor.kind} motor, {model.equation}), '
-            f'{cert.reason}; inputs: {", ".join(self.stream.topics)}')
+        for ch in self.channels.values():
+            model = ch.cfg.design.model
+            self.get_logger().info(
+                f'{ch.joint + ": " if self.multi else ""}{model.name} observer '
+                f'({ch.cfg.motor.kind} motor, {model.equation}), {ch.cert.reason}; inputs: '
+                f'{", ".join(ch.topic(t) for t in ch.stream.topics)}')
 
     @staticmethod
     def _estimated(cfg: Config):
@@ -112,118 +179,161 @@ class ObserverNode(Node):
                                        {s: 1.0 for s in cfg.design.model.signals})
         return [n for n in ESTIMATED_SIGNALS if n in phys]
 
-    @staticmethod
-    def _report_fields(cfg: Config, cert) -> dict:
-        out = dict(noise_report(cfg))
-        out.update(disturbance_report(cfg, cert))
-        return out
-
     # ----------------------------------------------------------------- inputs
-    def _received(self, topic: str) -> int:
-        now = self.get_clock().now().nanoseconds
-        self._rx_counts[topic] += 1
-        self._last_rx[topic] = now * 1e-9
-        return now
-
     def _on_joint_state(self, msg: JointState) -> None:
-        now = self._received(JOINT_TOPIC)
-        sample = self.stream.joint_state(stamp_ns(msg.header.stamp), msg.name, msg.position,
-                                         msg.effort, now)
+        now = self.get_clock().now().nanoseconds
+        ns = stamp_ns(msg.header.stamp)
+        names, positions, efforts = msg.name, msg.position, msg.effort
+        out = []
+        for ch in self._joint_channels:
+            ch.rx_counts[JOINT_TOPIC] += 1
+            ch.last_rx[JOINT_TOPIC] = now * 1e-9
+            sample = ch.stream.joint_state(ns, names, positions, efforts, now)
+            if sample is not None:
+                phys = ch.stream.process_one(sample)
+                if phys is not None:
+                    out.append((ch, phys))
+        if out:
+            self._publish(out, ns or now)
+
+    def _on_scalar(self, ch: Channel, name: str, msg: Float64) -> None:
+        now = self.get_clock().now().nanoseconds
+        ch.rx_counts[name] += 1
+        ch.last_rx[name] = now * 1e-9
+        sample = ch.stream.scalar(name, msg.data, now)
         if sample is not None:
-            self._estimate(sample)
+            phys = ch.stream.process_one(sample)
+            if phys is not None:
+                self._publish([(ch, phys)], sample['stamp_ns'])
 
-    def _on_scalar(self, name: str, msg: Float64) -> None:
-        now = self._received(name)
-        sample = self.stream.scalar(name, msg.data, now)
-        if sample is not None:
-            self._estimate(sample)
-
-    def _estimate(self, sample: dict) -> None:
-        phys = self.stream.process_one(sample)
-        if phys is not None:
-            self._publish_estimate(phys, sample['stamp_ns'])
-
-    def _publish_estimate(self, phys: Dict[str, float], ns: int) -> None:
-        out = self._out
-        if self._cfg['io.publish_velocity']:
-            out.data = phys['velocity']
-            self._pub_velocity.publish(out)
-        self._pub_estimate.publish(estimate_joint_state(ns, self._joint, phys,
-                                                        self._out_estimate))
-        if self._cfg['io.publish_signal_estimates']:
-            for name, pub in self._pub_scalar.items():
-                out.data = phys[name]
-                pub.publish(out)
+    def _publish(self, estimates: List[Tuple[Channel, Dict[str, float]]], ns: int) -> None:
+        """Publish the estimates of one input message (one joint, or several)."""
+        for ch, _ in estimates:
+            ch.published += 1
         self.published += 1
+        if not self.multi:
+            ch, phys = estimates[0]
+            cfg, out = ch.cfg, self._out
+            if cfg['io.publish_velocity']:
+                out.data = phys['velocity']
+                self._pub_velocity.publish(out)
+            self._pub_estimate.publish(estimate_joint_state(ns, ch.joint, phys,
+                                                            self._out_estimate))
+            if cfg['io.publish_signal_estimates']:
+                for name, pub in self._pub_scalar.items():
+                    out.data = phys[name]
+                    pub.publish(out)
+            return
+        msg = self._out_estimate
+        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // NS, ns % NS
+        msg.name = [ch.joint for ch, _ in estimates]
+        # an array is filled only when every joint has it (JointState: empty or full)
+        physical = [phys for _, phys in estimates]
+        msg.position = [p['position'] for p in physical] \
+            if all('position' in p for p in physical) else []
+        msg.velocity = [p['velocity'] for p in physical]
+        msg.effort = [p['load_torque'] for p in physical] \
+            if all('load_torque' in p for p in physical) else []
+        self._pub_estimate.publish(msg)
 
-    def _on_reset(self, request, response):
-        last = self.stream.last_sample
-        phys = self.stream.reset()
-        if phys is not None:
-            self._publish_estimate(phys, last['stamp_ns'])
-        if last is None:
-            response.success = True
-            response.message = 'estimate cleared; no measurement yet: the next good sample ' \
-                               'initialises it'
-        elif phys is not None:
-            response.success = True
-            ns = last['stamp_ns']
-            response.message = (f're-initialised from the measurement at t = '
-                                f'{ns // 1_000_000_000}.{ns % 1_000_000_000:09d} s')
-        else:
-            response.success = False
-            response.message = ('estimate cleared; the latest measurement was not usable ('
-                                f'{self.estimator.last_skip}): the next good sample '
-                                'initialises it')
+    def _on_reset(self, request, response, joints: Optional[Tuple[str, ...]] = None):
+        """Re-initialise the joints (all by default); the response says how each went."""
+        done, notes, ok = [], [], True
+        for joint in joints or self.joints:
+            ch = self.channels[joint]
+            last = ch.stream.last_sample
+            phys = ch.stream.reset()
+            where = f'{joint}: ' if self.multi else ''
+            if last is None:
+                notes.append(f'{where}estimate cleared; no measurement yet: the next good '
+                             'sample initialises it')
+            elif phys is not None:
+                done.append((ch, phys, last['stamp_ns']))
+                ns = last['stamp_ns']
+                notes.append(f'{where}re-initialised from the measurement at t = '
+                             f'{ns // NS}.{ns % NS:09d} s')
+            else:
+                ok = False
+                notes.append(f'{where}estimate cleared; the latest measurement was not usable '
+                             f'({ch.stream.estimator.last_skip}): the next good sample '
+                             'initialises it')
+        for ch, phys, ns in done:
+            self._publish([(ch, phys)], ns)
+        response.success = ok
+        response.message = '; '.join(notes)
         return response
 
     # ------------------------------------------------------------- parameters
+    def _joint_of(self, name: str) -> Tuple[Optional[str], str]:
+        """Return (joint, schema name) of a declared parameter (joint None: shared)."""
+        split = split_name(name, self.joints) if self.multi else None
+        return (split[0], split[1]) if split else (None, name)
+
     def _on_set_parameters(self, changes) -> SetParametersResult:
         """Check a set of changes as a whole: valid values and a contracting observer.
 
-        Switching observer.tuning to manual with no gains given keeps the gains in use
-        (they are then written into observer.gains or observer.gain_matrix); any other
-        tuning ignores stale manual gains.
+        Many joints: a change of <joint>.<name> re-checks that joint; the shared values
+        of per-joint names are read-only (set them per joint). Switching observer.tuning
+        to manual with no gains given keeps the gains in use (they are then written into
+        observer.gains or observer.gain_matrix); any other tuning ignores stale manual
+        gains.
         """
         values = dict(self._values)
-        names = []
+        changed: Dict[Optional[str], List[str]] = {}
         for p in changes:
-            if p.name in SCHEMA:
-                if not NODE.takes_at_runtime(p.name):
-                    return SetParametersResult(successful=False,
-                                               reason=f'rejected: {p.name} is read-only after '
-                                                      'start (restart the node to change it)')
-                values[p.name] = params.as_python(p)
-                names.append(p.name)
-        fill = {}
-        if 'observer.tuning' in names and values['observer.tuning'] == 'manual' and \
-                not values['observer.gains'] and not values['observer.gain_matrix']:
-            fill = manual_gains_of(self._cfg.design)
-            values.update(fill)
-        try:
-            cfg = build(values, strict=False)
-        except ValueError as e:
-            return SetParametersResult(successful=False, reason=f'rejected: {e}')
-        cert = cfg.design.certificate()
-        if not cert.contracting and not cfg['observer.allow_non_contracting']:
-            return SetParametersResult(
-                successful=False,
-                reason=f'rejected: the observer would not contract: {cert.reason}')
-        self._pending = (values, cfg, cert, fill)
+            joint, base = self._joint_of(p.name)
+            if base not in SCHEMA:
+                continue
+            if not NODE.takes_at_runtime(base) or (self.multi and joint is None and
+                                                   per_joint(base)):
+                why = (f'set it per joint ({", ".join(f"{j}.{base}" for j in self.joints)})'
+                       if self.multi and joint is None and per_joint(base) and
+                       NODE.takes_at_runtime(base) else 'restart the node to change it')
+                return SetParametersResult(successful=False,
+                                           reason=f'rejected: {p.name} is read-only after '
+                                                  f'start ({why})')
+            values[p.name] = params.as_python(p, SCHEMA[base])
+            changed.setdefault(joint, []).append(base)
+        affected = self.joints if None in changed else tuple(changed)
+        fills, pending = {}, {}
+        for joint in affected:
+            ch = self.channels[joint]
+            key = f'{joint}.' if self.multi else ''
+            names = changed.get(joint, []) + changed.get(None, [])
+            if 'observer.tuning' in names and values[key + 'observer.tuning'] == 'manual' and \
+                    not values[key + 'observer.gains'] and \
+                    not values[key + 'observer.gain_matrix']:
+                fill = {key + k: v for k, v in manual_gains_of(ch.cfg.design).items()}
+                values.update(fill)
+                fills.update(fill)
+            where = f'joint {joint}: ' if self.multi else ''
+            try:
+                cfg = build(joint_values(values, joint), strict=False)
+            except ValueError as e:
+                return SetParametersResult(successful=False, reason=f'rejected: {where}{e}')
+            cert = cfg.design.certificate()
+            if not cert.contracting and not cfg['observer.allow_non_contracting']:
+                return SetParametersResult(
+                    successful=False,
+                    reason=f'rejected: {where}the observer would not contract: {cert.reason}')
+            pending[joint] = (cfg, cert)
+        self._pending = (values, pending, fills)
         return SetParametersResult(successful=True)
 
     def _post_set_parameters(self, changes) -> None:
         """Apply an accepted change from the next sample on, keeping the estimate."""
         if self._pending is None:
             return
-        self._values, self._cfg, self._cert, fill = self._pending
+        self._values, pending, fill = self._pending
         self._pending = None
-        self._reports = self._report_fields(self._cfg, self._cert)
-        self.stream.reconfigure(self._cfg)
-        self.get_logger().info(f'parameters changed ({", ".join(p.name for p in changes)}): '
-                               f'{self._cert.reason}')
-        for w in self._cfg.warnings:
-            self.get_logger().warn(w)
+        for joint, (cfg, cert) in pending.items():
+            self.channels[joint].configure(cfg, cert)
+            self.get_logger().info(
+                f'parameters changed ({", ".join(p.name for p in changes)})'
+                f'{" for " + joint if self.multi else ""}: {cert.reason}')
+        for joint, (cfg, _) in pending.items():
+            for w in cfg.warnings:
+                self.get_logger().warn(w)
         if fill:  # show the gains manual tuning now uses (after this callback returns)
             timer = None
 
@@ -235,87 +345,110 @@ class ObserverNode(Node):
             timer = self.create_timer(0.0, write_back)
 
     # ------------------------------------------------------------ diagnostics
-    def diagnostic_status(self) -> DiagnosticStatus:
-        """Return the node's diagnostic status: certificate, rates, skips, monitor, level."""
+    def diagnostic_status(self, joint: Optional[str] = None) -> DiagnosticStatus:
+        """Return one joint's diagnostic status (default: the first joint)."""
+        ch = self.channels[joint or self.joints[0]]
         now = self.get_clock().now().nanoseconds * 1e-9
-        period = self.stream.take_period()
-        st = DiagnosticStatus(name=f'{self.get_name()}: velocity observer',
-                              hardware_id=self._joint)
-        values = certificate_values(self._cert) + values_of(self._reports)
-        for topic in self.stream.topics:
-            values.append(kv(f'rate.{topic} [Hz]', self._rx_counts[topic] / self._diag_period))
-            age = now - self._last_rx[topic] if topic in self._last_rx else math.inf
-            values.append(kv(f'age.{topic} [s]', age))
-        e = self.estimator
-        values.append(kv('samples.accepted', e.accepted))
-        values.append(kv('samples.published', self.published))
-        for reason, n in sorted(self.stream.counts.items()):
-            values.append(kv(f'skipped.{reason}', n))
-        for event, n in sorted(e.events.items()):
-            values.append(kv(f'events.{event}', n))
-        skipped_now = sum(n for k, n in period.items() if k != 'accepted')
-        values.append(kv('skipped_last_period', skipped_now))
-        mon = e.monitor
-        for name, r in zip(mon.s.output_names, mon.period.last_ratio):
-            values.append(kv(f'monitor.residual_ratio.{name}', r))
-        values.append(kv('monitor.max_residual_ratio_last_period', mon.period.max_ratio))
-        values.append(kv('monitor.inconsistent_time [s]', mon.state.inconsistent_time))
-        st.values = values
-        finding = inconsistency(mon.period, mon.s, self._cfg.design.estimate_load)
-        mon.reset_period()
-        trigger = self.stream.trigger_topic
-        silent = now - self._last_rx.get(trigger, -math.inf)
-        stale = self._cfg.limits.stale_timeout
-        missing = [t for t in self.stream.topics if t != 'load_torque' and
-                   now - self._last_rx.get(t, -math.inf) > stale]
-        accepted = period.get('accepted', 0)
-        if silent > stale:
-            st.level = DiagnosticStatus.STALE
-            st.message = (f'no {trigger} for {silent:.3g} s' if math.isfinite(silent)
-                          else f'no {trigger} received yet')
-            if missing:
-                st.message += f'; silent inputs: {", ".join(missing)}'
-        elif self._rx_counts[trigger] and not accepted:
-            st.level = DiagnosticStatus.ERROR
-            st.message = f'inputs arrive but no sample was usable (most often: ' \
-                         f'{self._most(period)})'
-            if missing:
-                st.message += f'; silent inputs: {", ".join(missing)}'
-        elif not self._cert.contracting or missing or skipped_now or finding:
-            st.level = DiagnosticStatus.WARN
-            parts = []
-            if finding:
-                parts.append(finding)
-            if not self._cert.contracting:
-                parts.append('gains do not contract (allowed by '
-                             'observer.allow_non_contracting)')
-            if missing:
-                parts.append(f'silent inputs: {", ".join(missing)}')
-            if skipped_now:
-                parts.append(f'{skipped_now} samples skipped (most often: '
-                             f'{self._most(period)})')
-            st.message = '; '.join(parts)
-        else:
-            st.level = DiagnosticStatus.OK
-            st.message = (f'{accepted / self._diag_period:.0f} samples/s, certified rate '
-                          f'{self._cert.rate:.4g} 1/s, predicted velocity noise '
-                          f'{self._cfg.prediction.velocity_std:.3g} rad/s')
-        st.message = f'{LEVEL_NAMES[st.level]}: {st.message}'
-        for k in self._rx_counts:
-            self._rx_counts[k] = 0
-        return st
-
-    @staticmethod
-    def _most(period) -> str:
-        skips = {k: n for k, n in period.items() if k != 'accepted'}
-        return max(skips.items(), key=lambda kv_: kv_[1])[0] if skips else '?'
+        return channel_status(ch, now, self.get_name(), self._diag_period, self.multi)
 
     def publish_diagnostics(self) -> None:
-        """Publish /diagnostics and start a new counting period."""
+        """Publish /diagnostics (one status per joint) and start a new counting period."""
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [self.diagnostic_status()]
+        arr.status = [self.diagnostic_status(j) for j in self.joints]
         self._pub_diag.publish(arr)
+
+
+def channel_status(ch: Channel, now: float, node_name: str, diag_period: float,
+                   multi: bool) -> DiagnosticStatus:
+    """Return a joint's status: certificate, rates, skips, monitor, level; a new period."""
+    period = ch.stream.take_period()
+    cfg, cert = ch.cfg, ch.cert
+    name = f'{node_name}: velocity observer' + (f' {ch.joint}' if multi else '')
+    st = DiagnosticStatus(name=name, hardware_id=ch.joint)
+    values = certificate_values(cert) + values_of(ch.reports)
+    for topic in ch.stream.topics:
+        values.append(kv(f'rate.{ch.topic(topic)} [Hz]', ch.rx_counts[topic] / diag_period))
+        age = now - ch.last_rx[topic] if topic in ch.last_rx else math.inf
+        values.append(kv(f'age.{ch.topic(topic)} [s]', age))
+    e = ch.stream.estimator
+    values.append(kv('samples.accepted', e.accepted))
+    values.append(kv('samples.published', ch.published))
+    values.append(kv('samples.missing_by_stamps', e.counts.missing))
+    missing_now = e.counts.missing - ch.missing_reported
+    ch.missing_reported = e.counts.missing
+    for reason, n in sorted(ch.stream.counts.items()):
+        values.append(kv(f'skipped.{reason}', n))
+    for event, n in sorted(e.events.items()):
+        values.append(kv(f'events.{event}', n))
+    skipped_now = sum(n for k, n in period.items() if k != 'accepted')
+    values.append(kv('skipped_last_period', skipped_now))
+    mon = e.monitor
+    for out_name, r in zip(mon.s.output_names, mon.period.last_ratio):
+        values.append(kv(f'monitor.residual_ratio.{out_name}', r))
+    values.append(kv('monitor.max_residual_ratio_last_period', mon.period.max_ratio))
+    values.append(kv('monitor.inconsistent_time [s]', mon.state.inconsistent_time))
+    st.values = values
+    finding = inconsistency(mon.period, mon.s, cfg.design.estimate_load)
+    mon.reset_period()
+    trigger = ch.stream.trigger_topic
+    silent = now - ch.last_rx.get(trigger, -math.inf)
+    stale = cfg.limits.stale_timeout
+    missing = [ch.topic(t) for t in ch.stream.topics if t != 'load_torque' and
+               now - ch.last_rx.get(t, -math.inf) > stale]
+    accepted = period.get('accepted', 0)
+    if silent > stale or (trigger == JOINT_TOPIC and ch.rx_counts[trigger] and
+                          not accepted and _never_there(period, ch.joint)):
+        st.level = DiagnosticStatus.STALE
+        if silent > stale:
+            st.message = (f'no {ch.topic(trigger)} for {silent:.3g} s'
+                          if math.isfinite(silent) else f'no {ch.topic(trigger)} received yet')
+        else:
+            st.message = f'{JOINT_TOPIC} arrive without joint {ch.joint}'
+        if missing:
+            st.message += f'; silent inputs: {", ".join(missing)}'
+    elif ch.rx_counts[trigger] and not accepted:
+        st.level = DiagnosticStatus.ERROR
+        st.message = f'inputs arrive but no sample was usable (most often: {_most(period)})'
+        if missing:
+            st.message += f'; silent inputs: {", ".join(missing)}'
+    elif not cert.contracting or missing or skipped_now or finding or missing_now:
+        st.level = DiagnosticStatus.WARN
+        parts = []
+        if finding:
+            parts.append(finding)
+        if not cert.contracting:
+            parts.append('gains do not contract (allowed by observer.allow_non_contracting)')
+        if missing:
+            parts.append(f'silent inputs: {", ".join(missing)}')
+        if skipped_now:
+            parts.append(f'{skipped_now} samples skipped (most often: {_most(period)})')
+        if missing_now:
+            parts.append(f'{missing_now} samples missing by the stamps (steps over 1.5 x '
+                         f'observer.sample_period = {cfg.limits.sample_period:g} s): lost '
+                         'before this node (transport, driver, an overloaded machine), or '
+                         "sample_period is not the drive's period")
+        st.message = '; '.join(parts)
+    else:
+        st.level = DiagnosticStatus.OK
+        st.message = (f'{accepted / diag_period:.0f} samples/s, certified rate '
+                      f'{cert.rate:.4g} 1/s, predicted velocity noise '
+                      f'{cfg.prediction.velocity_std:.3g} rad/s')
+    st.message = f'{LEVEL_NAMES[st.level]}: {st.message}'
+    for k in ch.rx_counts:
+        ch.rx_counts[k] = 0
+    return st
+
+
+def _never_there(period, joint: str) -> bool:
+    """Return whether every JointState of the period lacked the joint (it is not there)."""
+    skips = {k: n for k, n in period.items() if k != 'accepted'}
+    return bool(skips) and set(skips) == {f'missing_joint:{joint}'}
+
+
+def _most(period) -> str:
+    skips = {k: n for k, n in period.items() if k != 'accepted'}
+    return max(skips.items(), key=lambda kv_: kv_[1])[0] if skips else '?'
 
 
 main = main_for(ObserverNode)

@@ -1,3 +1,17 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
 """ROS parameters <-> the core's schema (:data:`dcmotor_observer.schema.SCHEMA`).
 
 Every parameter a node declares (:data:`dcmotor_observer.schema.NODES`) gets a
@@ -7,9 +21,15 @@ get`` and ``ros2 param dump`` show it: a list that is empty by default is declar
 dynamic typing (ROS types an empty list as a byte array, so a double array could not be
 set over it otherwise, nor cleared back to ``[]``). The values read back form the same
 flat dict that :func:`dcmotor_observer.config.build` takes from a YAML file.
+
+A many-joint node (``io.joint_names``) also declares, for each joint and each parameter a
+joint may set for itself (:func:`dcmotor_observer.schema.per_joint`), ``<joint>.<name>``
+with the joint's value (its own, else the shared one): ``ros2 param get /observer
+left_wheel.motor.inertia`` shows what the joint runs with, and a runtime change goes to
+one joint. The shared values of those names are then the start-up defaults, read-only.
 """
 
-from typing import Any, Dict, List
+from typing import Any, Dict, List, Optional
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, \
     ParameterType
@@ -17,9 +37,10 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..config import build, Config
-from ..paramfile import closest, is_ros_own
-from ..schema import ALIASES, NodeParams, ParamSpec, SCHEMA
+from ..config import build_joints, Config
+from ..joints import split_name
+from ..paramfile import check_value, is_ros_own, unknown_message
+from ..schema import ALIASES, NodeParams, ParamSpec, per_joint, SCHEMA, StringList
 
 
 class StartupError(Exception):
@@ -28,18 +49,24 @@ class StartupError(Exception):
 
 _TYPES = {float: ParameterType.PARAMETER_DOUBLE, int: ParameterType.PARAMETER_INTEGER,
           bool: ParameterType.PARAMETER_BOOL, str: ParameterType.PARAMETER_STRING,
-          list: ParameterType.PARAMETER_DOUBLE_ARRAY}
+          list: ParameterType.PARAMETER_DOUBLE_ARRAY,
+          StringList: ParameterType.PARAMETER_STRING_ARRAY}
 
 
-def descriptor(spec: ParamSpec, runtime: bool) -> ParameterDescriptor:
-    """Return the ParameterDescriptor of a schema entry (read-only unless ``runtime``)."""
+def descriptor(spec: ParamSpec, runtime: bool, name: str = '',
+               note: str = '') -> ParameterDescriptor:
+    """Return the ParameterDescriptor of a schema entry (read-only unless ``runtime``).
+
+    ``name``: the declared name when it is not the entry's (``<joint>.<name>``);
+    ``note``: why it is read-only, if not the usual restart.
+    """
     unit = f' [{spec.unit}]' if spec.unit else ''
     d = ParameterDescriptor(
-        name=spec.name, type=_TYPES[spec.type],
+        name=name or spec.name, type=_TYPES[spec.type],
         description=f'{spec.description}{unit}',
         additional_constraints=f'must be {spec.rule()}' + (
-            '' if runtime else '; read-only after start'),
-        read_only=not runtime, dynamic_typing=spec.type is list)
+            '' if runtime else f'; read-only after start{note}'),
+        read_only=not runtime, dynamic_typing=spec.type in (list, StringList))
     if spec.type is float and (spec.low > -float('inf') or spec.high < float('inf')):
         d.floating_point_range = [FloatingPointRange(
             from_value=max(spec.low, -1.7e308), to_value=min(spec.high, 1.7e308), step=0.0)]
@@ -59,6 +86,19 @@ def overrides(node: Node) -> Dict[str, Any]:
     return {name: p.value for name, p in getattr(node, '_parameter_overrides', {}).items()}
 
 
+def _declare_one(node: Node, name: str, spec: ParamSpec, default: Any, runtime: bool,
+                 given: Dict[str, Any], note: str = '') -> None:
+    try:
+        node.declare_parameter(name, default, descriptor(spec, runtime, name, note))
+    except (InvalidParameterTypeException, InvalidParameterValueException) as e:
+        # a parameter file or -p override that ROS refuses: say it in the schema's words
+        value = given.get(name, default)
+        kind = 'of the wrong type' if isinstance(e, InvalidParameterTypeException) \
+            else 'out of range'
+        raise ValueError(f'{name}: {value!r} must be {spec.rule()} ({kind}; '
+                         f'ROS: {e})') from e
+
+
 def declare(node: Node, node_params: NodeParams) -> None:
     """Declare every schema parameter of the node (see the module docstring).
 
@@ -66,30 +106,48 @@ def declare(node: Node, node_params: NodeParams) -> None:
     the descriptor's range is the closed interval.
     """
     given = overrides(node)
+    joints = ()
+    if node_params.declares('io.joint_names') and given.get('io.joint_names'):
+        joints = tuple(check_value(SCHEMA['io.joint_names'], list(given['io.joint_names'])))
     for name, spec in SCHEMA.items():
         if not node_params.declares(name) or spec.alias_of:
             continue
-        try:
-            node.declare_parameter(name, spec.default,
-                                   descriptor(spec, node_params.takes_at_runtime(name)))
-        except (InvalidParameterTypeException, InvalidParameterValueException) as e:
-            # a parameter file or -p override that ROS refuses: say it in the schema's words
-            value = given.get(name, spec.default)
-            kind = 'of the wrong type' if isinstance(e, InvalidParameterTypeException) \
-                else 'out of range'
-            raise ValueError(f'{name}: {value!r} must be {spec.rule()} ({kind}; '
-                             f'ROS: {e})') from e
+        shared = bool(joints) and per_joint(name)
+        runtime = node_params.takes_at_runtime(name) and not shared
+        note = f' (the shared start value of every joint: set <joint>.{name} to change a ' \
+            'joint)' if shared else ''
+        _declare_one(node, name, spec, spec.default, runtime, given, note)
+    for joint in joints:
+        for name, spec in SCHEMA.items():
+            if node_params.declares(name) and per_joint(name):
+                shared = as_python(node.get_parameter(name))
+                _declare_one(node, f'{joint}.{name}', spec,
+                             [] if shared is None and spec.type is list else shared,
+                             node_params.takes_at_runtime(name), given)
+
+
+def _value(node: Node, name: str, spec: ParamSpec) -> Any:
+    v = as_python(node.get_parameter(name), spec)
+    # rcl reads an empty list in a file ('gains: []', as ros2 param dump writes it) as a
+    # parameter without a value: for a list that means the empty list
+    if v is None and spec.type in (list, StringList):
+        return spec.type()
+    return v
 
 
 def values(node: Node, node_params: NodeParams) -> Dict[str, Any]:
-    """Return the node's declared schema parameters as a flat dict, plus old names given."""
+    """Return the node's declared schema parameters as a flat dict, plus old names given.
+
+    A many-joint node's values hold ``<joint>.<name>`` for every per-joint name too.
+    """
     out: Dict[str, Any] = {}
     for name, spec in SCHEMA.items():
         if node_params.declares(name) and not spec.alias_of:
-            v = as_python(node.get_parameter(name))
-            # rcl reads an empty list in a file ('gains: []', as ros2 param dump writes
-            # it) as a parameter without a value: for a list that means the empty list
-            out[name] = [] if v is None and spec.type is list else v
+            out[name] = _value(node, name, spec)
+    for joint in (out.get('io.joint_names') or ()):
+        for name, spec in SCHEMA.items():
+            if node_params.declares(name) and per_joint(name):
+                out[f'{joint}.{name}'] = _value(node, f'{joint}.{name}', spec)
     given = overrides(node)
     for old, new in ALIASES.items():
         if old in given:
@@ -99,9 +157,20 @@ def values(node: Node, node_params: NodeParams) -> Dict[str, Any]:
     return out
 
 
-def as_python(p: Parameter) -> Any:
+def spec_of(name: str, joints) -> Optional[ParamSpec]:
+    """Return the schema entry of a declared name (``<joint>.<name>`` too), else None."""
+    if name in SCHEMA:
+        return SCHEMA[name]
+    split = split_name(name, joints)
+    return SCHEMA.get(split[1]) if split else None
+
+
+def as_python(p: Parameter, spec: Optional[ParamSpec] = None) -> Any:
     """Return a parameter's value as the plain Python type the schema checks."""
     v = p.value
+    strings = spec is not None and spec.type is StringList
+    if p.type_ == Parameter.Type.STRING_ARRAY or (strings and isinstance(v, (list, tuple))):
+        return StringList(v)
     if p.type_ in (Parameter.Type.DOUBLE_ARRAY, Parameter.Type.BYTE_ARRAY,
                    Parameter.Type.INTEGER_ARRAY) or isinstance(v, (list, tuple)):
         return [float(x) if not isinstance(x, bytes) else float(x[0]) for x in (v or [])]
@@ -110,27 +179,38 @@ def as_python(p: Parameter) -> Any:
 
 def unknown_names(node: Node, node_params: NodeParams) -> List[str]:
     """Return a warning per overridden name the schema does not know (with the closest)."""
+    joints = node.get_parameter('io.joint_names').value \
+        if node.has_parameter('io.joint_names') else ()
     out = []
     for name in overrides(node):
-        if name in SCHEMA or is_ros_own(name):
+        if spec_of(name, joints or ()) is not None or is_ros_own(name):
             continue
-        near = closest(name)
-        out.append(f'{name}: unknown parameter, ignored' +
-                   (f'; did you mean {near}?' if near else ''))
+        message = unknown_message(name, joints or ())
+        out.append(message.replace('unknown parameter', 'unknown parameter, ignored', 1))
     return out
 
 
-def load(node: Node, node_params: NodeParams, observer: bool = True) -> Config:
-    """Declare the node's parameters and build its Config; StartupError names the field.
+def load_joints(node: Node, node_params: NodeParams,
+                observer: bool = True) -> Dict[str, Config]:
+    """Declare the node's parameters and build one Config per joint (StartupError: why).
 
     Unknown names in the parameter file and old names are logged as warnings.
     """
     try:
         declare(node, node_params)
-        cfg = build(values(node, node_params), observer=observer, strict=False)
+        configs = build_joints(values(node, node_params), observer=observer, strict=False)
     except ValueError as e:
         raise StartupError(f'bad parameters: {e}') from e
-    for w in unknown_names(node, node_params) + [w for w in cfg.warnings
-                                                 if 'unknown parameter' not in w]:
+    for w in unknown_names(node, node_params) + [
+            w for cfg in configs.values() for w in cfg.warnings if 'unknown parameter' not in w]:
         node.get_logger().warn(w)
-    return cfg
+    return configs
+
+
+def load(node: Node, node_params: NodeParams, observer: bool = True) -> Config:
+    """Declare the node's parameters and build its one Config (a single-joint node)."""
+    configs = load_joints(node, node_params, observer)
+    if len(configs) != 1:
+        raise StartupError(f'bad parameters: io.joint_names: this node serves one joint, '
+                           f'not {len(configs)} ({", ".join(configs)})')
+    return next(iter(configs.values()))

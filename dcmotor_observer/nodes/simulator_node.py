@@ -1,28 +1,45 @@
-"""The simulator node: the motor, its drive and sensors played in real time (or faster).
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
 
-Publishes what the observer subscribes to, measured as a drive measures it (encoder
-quantisation, current noise and outliers from sensors.*):
-  joint_states      sensor_msgs/JointState  position [rad] of io.joint_name; with
+"""The simulator node: motors, their drives and sensors played in real time (or faster).
+
+One joint (``io.joint_name``) or many (``io.joint_names``, each with its own motor,
+drive and sensors, see :mod:`dcmotor_observer.joints`). Publishes what the observer
+subscribes to, measured as a drive measures it (encoder quantisation, current noise and
+outliers from sensors.*):
+  joint_states      sensor_msgs/JointState  position [rad] of every joint; with
                                             io.current_source: effort, effort = armature
                                             current / io.effort_scale
   armature_current  std_msgs/Float64 [A] (io.current_source: topic); field_current [A]
   armature_voltage  std_msgs/Float64 [V];  field_voltage [V] (simulator.drive: voltage)
 and the truth for comparison:
   true_state        sensor_msgs/JointState  position [rad], velocity [rad/s],
-                                            effort = load torque [N*m]
+                                            effort = load torque [N*m], every joint
   true_armature_current, true_field_current   std_msgs/Float64 [A]
   /clock            rosgraph_msgs/Clock (simulator.publish_clock)
 Subscribes:
   voltage_command, field_voltage_command      std_msgs/Float64 [V]: hold the input
                                               at the commanded value (voltage drive)
+With many joints the Float64 topics are per joint: <joint>/armature_current, ...
 
 Every message of one sample carries the same stamp, the simulated time (from 0 with
 publish_clock, else from the node clock at start). motor.* and
-sensors.current_noise_std may be changed at runtime: the plant changes from the next
-step on (the state is kept).
+sensors.current_noise_std (many joints: <joint>.motor.*, ...) may be changed at
+runtime: the plant changes from the next step on (the state is kept).
 """
 
-from typing import Optional
+from typing import Dict, List, Optional
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -36,12 +53,79 @@ from . import params
 from .conversions import SENSOR_QOS, to_stamp
 from .params import StartupError
 from .runner import main_for, StopFlag
-from ..config import build
-from ..schema import NODES
+from ..config import build, Config
+from ..joints import joint_values, split_name
+from ..schema import NODES, per_joint
 from ..simulation import PlantSimulator
 from ..stream import NS
 
 NODE = NODES['simulator']
+
+
+class SimJoint:
+    """One simulated joint: plant, drive, sensors, noise generator and its own topics."""
+
+    def __init__(self, node: Node, joint: str, cfg: Config, index: int, multi: bool):
+        """Build the plant at its initial state and the joint's own publishers."""
+        self.joint, self.cfg, self.sensors = joint, cfg, cfg.sensors
+        try:
+            sc = cfg.scenario()
+            self.sim = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, drive=sc.drive)
+        except ValueError as e:
+            where = f'joint {joint}: ' if multi else ''
+            raise StartupError(f'bad parameters: {where}{e}') from e
+        seed = cfg['simulator.seed']
+        # joints that share a seed still get noise of their own
+        self.rng = np.random.default_rng([seed, index] if multi else seed)
+        self.effort = cfg['io.current_source'] == 'effort'
+        self.effort_scale = cfg['io.effort_scale']
+        self.drive = sc.drive.mode
+        prefix = f'{joint}/' if multi else ''
+        plant = self.sim.plant
+        self.voltages = list(plant.input_names) if sc.drive.mode == 'voltage' else []
+        self.currents = [n for n in ('armature_current', 'field_current')
+                         if n in plant.state_names]
+        scalars = self.voltages + [n for n in self.currents
+                                   if not (self.effort and n == 'armature_current')]
+        qos = SENSOR_QOS
+        self.pub = {n: node.create_publisher(Float64, prefix + n, qos) for n in scalars}
+        self.pub_true_i = {n: node.create_publisher(Float64, f'{prefix}true_{n}', qos)
+                           for n in self.currents}
+        for topic, name in (('voltage_command', 'armature_voltage'),
+                            ('field_voltage_command', 'field_voltage')):
+            if name in self.voltages:
+                node.create_subscription(Float64, prefix + topic,
+                                         lambda m, n=name: self._command(node, n, m.data), 10)
+
+    def _command(self, node: Node, name: str, value: float) -> None:
+        try:
+            self.sim.command(name, value)
+        except ValueError as e:  # a NaN command: refused, the node runs on
+            node.get_logger().warn(f'{self.joint}: {e}')
+
+    def sample(self, k: int, t: float, dt: float):
+        """Step to t (sample k) and return (measured, true state, load [N*m])."""
+        x = self.sim.step(t) if k else self.sim.x.copy()
+        names = self.sim.plant.state_names
+        true = {n: float(x[names.index(n)]) for n in ['position'] + self.currents}
+        meas = {n: float(v) for n, v in self.sensors.measure(true, self.rng).items()}
+        self.sim.control(t, meas['position'], dt)
+        return meas, true, x, float(self.sim.load(t))
+
+    def publish_held(self, t: float, meas: Dict[str, float]) -> None:
+        """Publish the joint's Float64 measurements (before the JointState that triggers)."""
+        if self.voltages:
+            u = self.sim.input_values(t)[0]
+            for i, n in enumerate(self.voltages):
+                self.pub[n].publish(Float64(data=float(u[i])))
+        for n in self.currents:
+            if n in self.pub:
+                self.pub[n].publish(Float64(data=meas[n]))
+
+    def publish_true_currents(self, true: Dict[str, float]) -> None:
+        """Publish the joint's true currents."""
+        for n in self.currents:
+            self.pub_true_i[n].publish(Float64(data=true[n]))
 
 
 class SimulatorNode(Node):
@@ -49,24 +133,21 @@ class SimulatorNode(Node):
 
     def __init__(self, node_name: str = 'simulator', stop: Optional[StopFlag] = None,
                  **kwargs):
-        """Declare the parameters and start the plant at its initial state."""
+        """Declare the parameters and start every plant at its initial state."""
         super().__init__(node_name, **kwargs)
-        cfg = params.load(self, NODE, observer=False)
+        configs = params.load_joints(self, NODE, observer=False)
         self._values = params.values(self, NODE)
-        try:
-            sc = cfg.scenario()
-            self.sim = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, drive=sc.drive)
-        except ValueError as e:
-            raise StartupError(f'bad parameters: {e}') from e
-        self.cfg = cfg
-        self.sensors = cfg.sensors
-        self._rng = np.random.default_rng(cfg['simulator.seed'])
+        self.multi = len(configs) > 1 or bool(self._values['io.joint_names'])
+        self.joints: List[SimJoint] = [SimJoint(self, j, cfg, i, self.multi)
+                                       for i, (j, cfg) in enumerate(configs.items())]
+        first = self.joints[0]
+        self.sim, self.cfg = first.sim, first.cfg  # one joint
+        cfg = first.cfg
+        self._names = [sj.joint for sj in self.joints]
+        self._effort = any(sj.effort for sj in self.joints)
         self._dt = 1.0 / cfg['simulator.rate']
         self._speed = cfg['simulator.speed']
         self._duration = cfg['simulator.duration']
-        self._joint = cfg['io.joint_name']
-        self._effort = cfg['io.current_source'] == 'effort'
-        self._effort_scale = cfg['io.effort_scale']
         self._clock_pub = None
         if cfg['simulator.publish_clock']:
             self._clock_pub = self.create_publisher(ClockMsg, '/clock', 10)
@@ -74,22 +155,8 @@ class SimulatorNode(Node):
         else:
             self._origin_ns = self.get_clock().now().nanoseconds
         qos = SENSOR_QOS
-        plant = self.sim.plant
-        self._voltages = list(plant.input_names) if sc.drive.mode == 'voltage' else []
-        self._currents = [n for n in ('armature_current', 'field_current')
-                          if n in plant.state_names]
-        self._scalars = self._voltages + [n for n in self._currents
-                                          if not (self._effort and n == 'armature_current')]
-        self._pub = {n: self.create_publisher(Float64, n, qos) for n in self._scalars}
         self._pub_joint = self.create_publisher(JointState, 'joint_states', qos)
         self._pub_true = self.create_publisher(JointState, 'true_state', qos)
-        self._pub_true_i = {n: self.create_publisher(Float64, f'true_{n}', qos)
-                            for n in self._currents}
-        for topic, name in (('voltage_command', 'armature_voltage'),
-                            ('field_voltage_command', 'field_voltage')):
-            if name in self._voltages:
-                self.create_subscription(Float64, topic,
-                                         lambda m, n=name: self._command(n, m.data), 10)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._wait = cfg['simulator.wait_for_subscriber']
         self._wait_truth = cfg['simulator.wait_for_truth_subscriber']
@@ -100,40 +167,54 @@ class SimulatorNode(Node):
         # the timer runs on the steady clock (the simulator is the source of sim time)
         period = max(self._dt / self._speed, 1e-3)
         self._timer = self.create_timer(period, self._tick, clock=self._steady)
+        kinds = ', '.join(f'{sj.joint}: {sj.cfg.motor.kind} motor, {sj.drive} drive'
+                          for sj in self.joints) if self.multi else \
+            f'{cfg.motor.kind} motor, {first.drive} drive'
         self.get_logger().info(
-            f'{cfg.motor.kind} motor, {sc.drive.mode} drive, at {cfg["simulator.rate"]:g} Hz, '
-            f'speed x{self._speed:g}{", publishing /clock" if self._clock_pub else ""}')
-
-    def _command(self, name: str, value: float) -> None:
-        try:
-            self.sim.command(name, value)
-        except ValueError as e:  # a NaN command: refused, the node runs on
-            self.get_logger().warn(str(e))
+            f'{kinds}, at {cfg["simulator.rate"]:g} Hz, speed x{self._speed:g}'
+            f'{", publishing /clock" if self._clock_pub else ""}')
 
     def _on_set_parameters(self, changes) -> SetParametersResult:
         """Apply motor.* and sensors.current_noise_std at once; refuse the read-only rest."""
         values = dict(self._values)
+        touched = set()
         for p in changes:
-            if not NODE.takes_at_runtime(p.name):
+            split = split_name(p.name, self._names) if self.multi else None
+            joint, base = split if split else (None, p.name)
+            shared_of_many = self.multi and joint is None and per_joint(base)
+            if not NODE.takes_at_runtime(base) or shared_of_many:
+                why = 'set it per joint' if shared_of_many and NODE.takes_at_runtime(base) \
+                    else 'restart the simulator to change it'
                 return SetParametersResult(successful=False,
                                            reason=f'rejected: {p.name} is read-only after '
-                                                  'start (restart the simulator to change it)')
+                                                  f'start ({why})')
             values[p.name] = params.as_python(p)
-        try:
-            cfg = build(values, observer=False, strict=False)
-            plant = cfg.plant()
-            self.sim.set_plant(plant)
-        except ValueError as e:
-            return SetParametersResult(successful=False, reason=f'rejected: {e}')
-        self._values, self.cfg, self.sensors = values, cfg, cfg.sensors
+            touched.add(joint)
+        new = {}
+        for sj in self.joints:
+            if not (None in touched or sj.joint in touched):
+                continue
+            try:
+                cfg = build(joint_values(values, sj.joint), observer=False, strict=False)
+                new[sj.joint] = (cfg, cfg.plant())
+            except ValueError as e:
+                where = f'joint {sj.joint}: ' if self.multi else ''
+                return SetParametersResult(successful=False, reason=f'rejected: {where}{e}')
+        for sj in self.joints:
+            if sj.joint in new:
+                cfg, plant = new[sj.joint]
+                sj.sim.set_plant(plant)
+                sj.cfg, sj.sensors = cfg, cfg.sensors
+        self._values = values
+        self.cfg = self.joints[0].cfg
         return SetParametersResult(successful=True)
 
     def _tick(self) -> None:
         now = self._steady.now().nanoseconds
         if self._start is None:
-            trigger = self._pub_joint.get_subscription_count() or (
-                'armature_current' in self._pub and
-                self._pub['armature_current'].get_subscription_count())
+            trigger = self._pub_joint.get_subscription_count() or any(
+                'armature_current' in sj.pub and
+                sj.pub['armature_current'].get_subscription_count() for sj in self.joints)
             if self._wait and not trigger:
                 return  # nobody listens yet: do not let time run
             if self._wait_truth and not self._pub_true.get_subscription_count():
@@ -147,43 +228,35 @@ class SimulatorNode(Node):
                 self._timer.cancel()
                 self.get_logger().info(f'simulation finished at t = {t - self._dt:.6g} s')
                 return
-            x = self.sim.step(t) if self._k else self.sim.x.copy()
-            self._publish(t, x)
+            self._publish(t)
             self._k += 1
 
-    def _publish(self, t: float, x: np.ndarray) -> None:
+    def _publish(self, t: float) -> None:
         ns = self._origin_ns + int(round(t * NS))
         stamp = to_stamp(ns)
         if self._clock_pub is not None:
             self._clock_pub.publish(ClockMsg(clock=stamp))
-        names = self.sim.plant.state_names
-        true = {n: float(x[names.index(n)]) for n in ['position'] + self._currents}
-        meas = {k: float(v) for k, v in self.sensors.measure(true, self._rng).items()}
-        self.sim.control(t, meas['position'], self._dt)
-        if self._voltages:
-            u = self.sim.input_values(t)[0]
-            for i, n in enumerate(self._voltages):
-                self._pub[n].publish(Float64(data=float(u[i])))
+        samples = [sj.sample(self._k, t, self._dt) for sj in self.joints]
         # held inputs first, then the trigger, so one sample's values arrive together
-        for n in self._currents:
-            if n in self._pub:
-                self._pub[n].publish(Float64(data=meas[n]))
+        for sj, (meas, _, _, _) in zip(self.joints, samples):
+            sj.publish_held(t, meas)
         js = JointState()
         js.header.stamp = stamp
-        js.name = [self._joint]
-        js.position = [meas['position']]
+        js.name = self._names
+        js.position = [s[0]['position'] for s in samples]
         if self._effort:
-            js.effort = [meas['armature_current'] / self._effort_scale]
+            js.effort = [s[0]['armature_current'] / sj.effort_scale
+                         for sj, s in zip(self.joints, samples)]
         self._pub_joint.publish(js)
         tr = JointState()
         tr.header.stamp = stamp
-        tr.name = [self._joint]
-        tr.position = [float(x[0])]
-        tr.velocity = [float(x[-1])]
-        tr.effort = [float(self.sim.load(t))]
+        tr.name = self._names
+        tr.position = [float(s[2][0]) for s in samples]
+        tr.velocity = [float(s[2][-1]) for s in samples]
+        tr.effort = [s[3] for s in samples]
         self._pub_true.publish(tr)
-        for n in self._currents:
-            self._pub_true_i[n].publish(Float64(data=true[n]))
+        for sj, (_, true, _, _) in zip(self.joints, samples):
+            sj.publish_true_currents(true)
 
 
 main = main_for(SimulatorNode)

@@ -1,0 +1,55 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""The observer alone, on a robot: one node for every joint of a parameter file.
+
+    ros2 launch dcmotor_observer observer.launch.py config:=<file> \
+        [joint_states:=/joint_states] [namespace:=] [executor:=events|single]
+
+For a robot whose ros2_control joint_state_broadcaster publishes /joint_states with the
+current in effort: config:=diff_drive.yaml (a two-wheel base) or six_joint_arm.yaml (a
+six-joint arm) as examples, or the file ``identify`` wrote from a recording of the robot.
+The estimate goes to <namespace>/estimate (a JointState with every joint), the status of
+each joint to /diagnostics.
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def generate_launch_description():
+    """Start the observer with a parameter file, its input remapped."""
+    default = os.path.join(get_package_share_directory('dcmotor_observer'), 'config',
+                           'diff_drive.yaml')
+    return LaunchDescription([
+        DeclareLaunchArgument('config', default_value=default,
+                              description='parameter file (io.joint_names: the joints)'),
+        DeclareLaunchArgument('joint_states', default_value='/joint_states',
+                              description='the JointState topic of the robot'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of the node and its outputs'),
+        DeclareLaunchArgument('executor', default_value='events',
+                              description='rclpy executor: events (about 5x cheaper per '
+                                          'message) or single'),
+        Node(package='dcmotor_observer', executable='observer', name='observer',
+             namespace=LaunchConfiguration('namespace'),
+             parameters=[LaunchConfiguration('config')],
+             remappings=[('joint_states', LaunchConfiguration('joint_states'))],
+             arguments=['--executor', LaunchConfiguration('executor')], output='screen'),
+    ])
