@@ -773,9 +773,10 @@ def markdown(acc: list, spd: dict, quick: bool, seconds: float,
                   '`benchmarks/live.py` measures the nodes (it needs rclpy and the nodes).']
     if 'joints' in spd:
         from joints import markdown as joints_markdown
-        lines += ['', '## Many joints in one node', '', '`benchmarks/joints.py`: one '
-                  'simulator publishes one JointState with every joint; one observer node '
-                  'for one joint, one node for six, six single-joint nodes.', '',
+        lines += ['', '## Many joints in one node', '', '`benchmarks/joints.py`: a source '
+                  'publishes one JointState with every joint at 1 kHz (the simulated motors, '
+                  'computed before); one observer node for one joint, one node for six, six '
+                  'single-joint nodes.', '',
                   joints_markdown(spd['joints'])]
     if 'replay_speed' in spd:
         from replay_speed import _markdown as replay_markdown

@@ -29,7 +29,6 @@
     sensors:
       typical_current: 40.0        # [A]: about the RMS armature current of the runs
       typical_field_current: 1.0    # [A]
-      typical_armature_voltage: 100.0  # [V]: the armature supply (noise of ut / (Lt iw))
       encoder_counts_per_rev: 4096
       current_noise_std: 0.05       # [A]
     simulator:

@@ -73,7 +73,7 @@ def record(config_path: str, duration: float, out: str, start_ns: Optional[int] 
         scalars[j] = volts + [n for n in currents[j]
                               if not (effort[j] and n == 'armature_current')]
     prefix = {j: f'/{j}/' if multi else '/' for j in joints}
-    all_effort = all(effort.values())
+    any_effort = any(effort.values())  # an effort array is full or empty: every joint's
     t = runs[joints[0]].t
     with BagWriter(out, custom) as w:
         for k, tk in enumerate(t):
@@ -83,7 +83,7 @@ def record(config_path: str, duration: float, out: str, start_ns: Optional[int] 
                 for n in scalars[j]:
                     w.write(prefix[j] + n, FLOAT, {'data': float(runs[j].measured[n][k])}, ns)
             eff = [float(runs[j].measured['armature_current'][k]) / cfgs[j]['io.effort_scale']
-                   for j in joints] if all_effort else None
+                   for j in joints] if any_effort else None
             w.write('/joint_states', JOINT,
                     _joints(joints, [float(runs[j].measured['position'][k]) for j in joints],
                             None, eff, ns), ns)

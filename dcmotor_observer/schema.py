@@ -186,7 +186,8 @@ SPECS = [
          '(the noise of it/iw)'),
     _p('sensors.typical_armature_voltage', float, 0.0, 'V', 'field motor: a typical armature '
        'voltage, the operating point at speed of the noise that ut/(Lt iw) passes on (0: '
-       'standstill, Rt x typical_current)'),
+       'standstill, Rt x typical_current; a truer prediction, but the auto tuner then picks '
+       'worse gains: docs/tuning.md)'),
     _p('sensors.current_outlier_probability', float, 0.0, '', 'simulator: chance that a '
        'current sample carries an outlier', low=0.0, high=1.0),
     _nonneg('sensors.current_outlier_std', 0.0, 'A', 'simulator: standard deviation of an '
