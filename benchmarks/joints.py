@@ -39,7 +39,6 @@ the set-ups alternate, and each is run --repeat times (the median is reported).
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -173,18 +172,6 @@ def _start(cmd):
                             stderr=subprocess.STDOUT, text=True)
 
 
-def _stop(procs):
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    for p in procs:
-        try:
-            p.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.communicate()
-
-
 def run_setup(name: str, observer_files, sim_file: str, duration: float, counter: Counter,
               startup: float) -> dict:
     """Run one set-up; return CPU per sample [us] and the estimates counted."""
@@ -219,7 +206,8 @@ def run_setup(name: str, observer_files, sim_file: str, duration: float, counter
         cpu = sum(_cpu(p.pid) for p in obs) - before
         report = json.loads(sim.communicate(timeout=30)[0].strip().splitlines()[-1])
     finally:
-        _stop(obs + ([sim] if sim else []))
+        from dcmotor_observer.nodes.demo import stop_processes
+        stop_processes(obs + ([sim] if sim else []), timeout=20.0)
     sent = report['sent']
     return {'setup': name, 'cpu_s': cpu, 'sent': sent, 'startup_s': started, 'trace': trace,
             'source_rate_hz': sent / report['seconds'],

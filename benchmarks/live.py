@@ -41,7 +41,6 @@ The roles run as ``live.py source|sink|relay ...``; they are internal.
 import argparse
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -201,16 +200,6 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime, stime
 
 
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        proc.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-
-
 def one_run(dut: str, executor: str, rate: float, duration: float,
             warmup: float = 5.0) -> dict:
     """Run source -> DUT -> sink once; return the measurements."""
@@ -238,8 +227,8 @@ def one_run(dut: str, executor: str, rate: float, duration: float,
         cpu1, w1 = _cpu_seconds(dut_p.pid), time.monotonic()
         sink_out, _ = sink_p.communicate(timeout=60)
     finally:
-        for p in (src_p, sink_p, dut_p):
-            _stop(p)
+        from dcmotor_observer.nodes.demo import stop_processes
+        stop_processes([src_p, sink_p, dut_p], timeout=15.0)
     src = json.loads(src_out.strip().splitlines()[-1])
     snk = json.loads(sink_out.strip().splitlines()[-1])
     lat = sorted(snk['latency_ns'])

@@ -98,6 +98,22 @@ def _node_cmd(module: str, params_file: str, extra, executor: str):
             '--ros-args', '--params-file', params_file] + sum((['-p', e] for e in extra), [])
 
 
+def stop_processes(procs, timeout: float = 10.0) -> None:
+    """Stop child processes as Ctrl-C does (SIGINT to each, then wait); kill what hangs.
+
+    Output piped from a child is read while waiting, so that a full pipe cannot hold it.
+    """
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    for p in procs:
+        try:
+            p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
+
+
 def joints_file(config: str, joints: int, out: str) -> str:
     """Write a parameter file for ``joints`` copies of a single-joint config; return its path.
 
@@ -163,14 +179,7 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
                 if p.poll() is not None:
                     raise RuntimeError(f'{p.args[2]} exited with status {p.returncode}')
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop_processes(procs)
         ex.remove_node(mon)
         mon.destroy_node()
         rclpy.try_shutdown()
