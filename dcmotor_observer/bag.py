@@ -129,9 +129,10 @@ def header(stamp_ns: int, frame_id: str = '') -> dict:
             'frame_id': frame_id}
 
 
-def joint_state(stamp_ns: int, name: str, position=(), velocity=(), effort=()) -> dict:
-    """Return a sensor_msgs/JointState dict for one joint."""
-    return {'header': header(stamp_ns), 'name': [name], 'position': list(position),
+def joint_state(stamp_ns: int, name, position=(), velocity=(), effort=()) -> dict:
+    """Return a sensor_msgs/JointState dict: one joint (a name) or several (a list)."""
+    names = [name] if isinstance(name, str) else list(name)
+    return {'header': header(stamp_ns), 'name': names, 'position': list(position),
             'velocity': list(velocity), 'effort': list(effort)}
 
 

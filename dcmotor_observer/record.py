@@ -31,7 +31,7 @@ import time
 from typing import Optional
 
 from . import paramfile
-from .bag import BagWriter, header
+from .bag import BagWriter, joint_state
 from .config import load_joints
 from .joints import is_multi
 from .simulation import run_plant
@@ -39,12 +39,6 @@ from .simulation import run_plant
 JOINT = 'sensor_msgs/msg/JointState'
 FLOAT = 'std_msgs/msg/Float64'
 CONFIG_KEY = 'dcmotor_observer.params_file'
-
-
-def _joints(names, position, velocity=None, effort=None, ns: int = 0) -> dict:
-    """Return a sensor_msgs/JointState dict of several joints (empty arrays when None)."""
-    return {'header': header(ns), 'name': list(names), 'position': list(position),
-            'velocity': list(velocity or []), 'effort': list(effort or [])}
 
 
 def record(config_path: str, duration: float, out: str, start_ns: Optional[int] = None,
@@ -83,14 +77,14 @@ def record(config_path: str, duration: float, out: str, start_ns: Optional[int] 
                 for n in scalars[j]:
                     w.write(prefix[j] + n, FLOAT, {'data': float(runs[j].measured[n][k])}, ns)
             eff = [float(runs[j].measured['armature_current'][k]) / cfgs[j]['io.effort_scale']
-                   for j in joints] if any_effort else None
+                   for j in joints] if any_effort else []
             w.write('/joint_states', JOINT,
-                    _joints(joints, [float(runs[j].measured['position'][k]) for j in joints],
-                            None, eff, ns), ns)
+                    joint_state(ns, joints, [float(runs[j].measured['position'][k])
+                                             for j in joints], (), eff), ns)
             w.write('/true_state', JOINT,
-                    _joints(joints, [float(runs[j].true['position'][k]) for j in joints],
-                            [float(runs[j].true['velocity'][k]) for j in joints],
-                            [float(runs[j].true['load_torque'][k]) for j in joints], ns), ns)
+                    joint_state(ns, joints, [float(runs[j].true['position'][k]) for j in joints],
+                                [float(runs[j].true['velocity'][k]) for j in joints],
+                                [float(runs[j].true['load_torque'][k]) for j in joints]), ns)
             for j in joints:
                 for n in currents[j]:
                     w.write(prefix[j] + 'true_' + n, FLOAT,

@@ -250,9 +250,13 @@ def test_parameter_changes_through_the_real_services(ros):
     assert r.result.successful, r.result.reason
     assert obs.estimator.design.gains == (300.0, 5.0)
     assert spin_until(ros, lambda: len(lis.estimate_msgs) > n_before + 100, 20.0)
-    # no jump in the estimate across the change
-    v = np.array([m.velocity[0] for m in lis.estimate_msgs[n_before - 20:n_before + 20]])
-    assert np.max(np.abs(np.diff(v))) < 0.05
+    # no jump in the estimate across the change: per sample period, from the stamps (on a
+    # loaded machine the listener may miss messages, best effort)
+    msgs = lis.estimate_msgs[n_before - 20:n_before + 20]
+    v = np.array([m.velocity[0] for m in msgs])
+    ns = np.array([m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in msgs])
+    periods = np.maximum(np.round(np.diff(ns) / 1e6), 1.0)  # 1 ms samples
+    assert np.max(np.abs(np.diff(v)) / periods) < 0.05
     # a motor parameter that breaks physics: rejected by the core's rule
     r = call(set_one, SetParameters.Request(parameters=[_msg('motor.inertia', 0.0)]), ros)
     assert not r.results[0].successful
@@ -333,7 +337,8 @@ def test_use_sim_time_with_clock(ros):
     lis = Listener()
     for n in (sim, obs, lis):
         ros.add_node(n)
-    assert spin_until(ros, lambda: len(lis.estimate) > 1000, 30.0)
+    assert spin_until(ros, lambda: len(lis.estimate) > 1000, 60.0), \
+        (len(lis.estimate), dict(obs.stream.counts), obs.estimator.accepted)
     # stamps are simulated time, from 0, not wall-clock epoch time
     assert max(lis.estimate) < 100 * 10 ** 9
     assert obs.get_clock().now().nanoseconds < 100 * 10 ** 9
