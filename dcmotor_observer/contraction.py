@@ -192,7 +192,7 @@ def balancing_weights(M) -> np.ndarray:
     diag(w) M diag(w)^-1 has rows and columns of comparable norm
     (scipy.linalg.matrix_balance). For an error in (rad, A, rad/s, rad/s^2)
     this is the choice of units in which the error dynamics are least
-    non-normal (NOTES.md, "Units and weighted norms").
+    non-normal (docs/derivations.md, "Contraction, log norms, Gershgorin").
     """
     M = _square(M)
     with warnings.catch_warnings(), np.errstate(all='ignore'):

@@ -38,21 +38,21 @@ so the nodes never collide (bag names must be unique across the list). With a jo
 (SLURM; 16 tasks, each replaying every 16th bag of the list with the 2 cores it asks
 for; paths without spaces)::
 
-    ls -d /shared/bags/* > /shared/bags.txt; mkdir -p /shared/replays
+    ls -d /cluster/bags/* > /cluster/bags.txt; mkdir -p /cluster/replays
     sbatch --array=0-15 --cpus-per-task=2 --wrap 'python -m dcmotor_observer replay \
-        $(awk -v k=$SLURM_ARRAY_TASK_ID "(NR - 1) % 16 == k" /shared/bags.txt) \
-        --out /shared/replays --jobs 2 --no-plots --no-progress \
-        > /shared/replays/table_$SLURM_ARRAY_TASK_ID.md'
+        $(awk -v k=$SLURM_ARRAY_TASK_ID "(NR - 1) % 16 == k" /cluster/bags.txt) \
+        --out /cluster/replays --jobs 2 --no-plots --no-progress \
+        > /cluster/replays/table_$SLURM_ARRAY_TASK_ID.md'
 
 or one bag per job with GNU parallel over the nodes' ssh logins (2 jobs per node; a lone
 bag writes straight into its --out folder: the same layout; ``{/.}`` is the bag's name
 for an .mcap file or a bag folder)::
 
     parallel --sshloginfile nodes.txt --jobs 2 --joblog replays.log \
-        'python -m dcmotor_observer replay {} --out /shared/replays/{/.} --no-progress' \
-        :::: /shared/bags.txt
+        'python -m dcmotor_observer replay {} --out /cluster/replays/{/.} --no-progress' \
+        :::: /cluster/bags.txt
 
-Afterwards ``/shared/replays/*/summary.json`` hold the bags' numbers (status 'ok' or
+Afterwards ``/cluster/replays/*/summary.json`` hold the bags' numbers (status 'ok' or
 'failed' and the error), and each command's exit status (the job array's, GNU
 parallel's joblog) says whether any of its bags failed.
 """
