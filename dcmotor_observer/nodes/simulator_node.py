@@ -39,6 +39,7 @@ sensors.current_noise_std (many joints: <joint>.motor.*, ...) may be changed at
 runtime: the plant changes from the next step on (the state is kept).
 """
 
+import math
 from typing import Dict, List, Optional
 
 import numpy as np
@@ -60,6 +61,9 @@ from ..simulation import PlantSimulator
 from ..stream import NS
 
 NODE = NODES['simulator']
+
+
+MAX_PER_TICK = 50  # samples one timer call publishes at most (4 periods' worth if more)
 
 
 class SimJoint:
@@ -166,6 +170,7 @@ class SimulatorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # the timer runs on the steady clock (the simulator is the source of sim time)
         period = max(self._dt / self._speed, 1e-3)
+        self._per_tick = max(MAX_PER_TICK, 4 * math.ceil(period * self._speed / self._dt))
         self._timer = self.create_timer(period, self._tick, clock=self._steady)
         kinds = ', '.join(f'{sj.joint}: {sj.cfg.motor.kind} motor, {sj.drive} drive'
                           for sj in self.joints) if self.multi else \
@@ -221,6 +226,10 @@ class SimulatorNode(Node):
                 return  # a monitor of the truth (the demo) has not matched yet
             self._start = now
         target = (now - self._start) / NS * self._speed
+        # at most MAX_PER_TICK samples per call: a simulator that has fallen behind (a
+        # loaded machine) catches up in steps, and its executor's other callbacks run
+        # between them, instead of one burst that starves them
+        target = min(target, (self._k + self._per_tick - 1) * self._dt)
         while self._k * self._dt <= target + 1e-12:
             t = self._k * self._dt
             if self._duration and t > self._duration + 1e-12:
