@@ -45,8 +45,10 @@ the velocity RMSE and max |error| [rad/s] of the test run after t = 0.5 s.
               the input (no voltage: the servo), or the package's ``full`` form (voltage
               as input, position and current measured; the field motor's sensorless form);
               velocity and load noise intensities on a 2-D log grid
+  motor-kf (identified)  the same filter on the motor data identify gave the package: what
+              a user without the true motor data would run (the motor-kf above is a bound)
 
-The peers (fd+lowpass, ca-kf, motor-kf) are tuned on the tuning run against its truth,
+The peers (fd+lowpass, ca-kf, both motor-kf) are tuned on the tuning run against its truth,
 the most generous tuning they can get; a grid is extended while its pick is on an end,
 and the script exits non-zero if a pick is still on an end (benchmarks/peers.py).
 Diagnostics, to tell what limits the package: the same pipeline with the true motor
@@ -94,7 +96,9 @@ SETTLE = 0.5  # [s]: errors before this are the initial transient, not scored
 IDENTIFY_SIGNALS = ('position', 'armature_current', 'armature_voltage', 'field_current')
 DROPPED = ('observer.gains', 'observer.gain_matrix', 'observer.velocity_gain',
            'observer.load_gain')  # identify_bag drops them: the tuning sets the gains
-PEERS = ('fd', 'fd+lowpass', 'ca-kf', 'motor-kf')
+PEERS = ('fd', 'fd+lowpass', 'ca-kf', 'motor-kf', 'motor-kf (identified)')
+# the peers a user with a real motor can run: everything but a filter given the true motor
+SAME_INFORMATION = ('fd', 'fd+lowpass', 'ca-kf', 'motor-kf (identified)')
 METHODS = ('package', 'paper') + PEERS
 
 
@@ -383,8 +387,12 @@ def _pick_record(pick: peers.Pick, unit: Dict[str, str]) -> dict:
             for (name, v), g in zip(pick.values.items(), pick.grids)}
 
 
-def run_peers(scn: Scenario, base, tune, test) -> tuple:
-    """Tune the peers on the tuning run (against its truth) and score them on the test run."""
+def run_peers(scn: Scenario, base, tune, test, identified=None) -> tuple:
+    """Tune the peers on the tuning run (against its truth) and score them on the test run.
+
+    identified: the Config built from identify's values (the package's own motor data);
+    then the motor-kf also runs on it, as 'motor-kf (identified)'.
+    """
     res, picks = {}, {}
 
     def score(f):
@@ -410,21 +418,24 @@ def run_peers(scn: Scenario, base, tune, test) -> tuple:
         res['ca-kf'] = {**_metrics(test, ca(test, *p.values.values())), 'tuning_rmse': p.score}
         picks['ca-kf'] = _pick_record(p, {'q': 'rad^2/s^5'})
     voltage = 'armature_voltage' in tune.measured
-    om, lm = motor_kf_model(base.motor, base.sensors, tune, voltage)
+    sources = [('motor-kf', base)]
+    if identified is not None:
+        sources.append(('motor-kf (identified)', identified))
+    for name, cfg in sources:
+        om, lm = motor_kf_model(cfg.motor, cfg.sensors, tune, voltage)
 
-    def mk(run, qw, ql):
-        return _motor_kf_velocity(om, lm, run, qw, ql)
+        def mk(run, qw, ql, om=om, lm=lm):
+            return _motor_kf_velocity(om, lm, run, qw, ql)
 
-    coarse = peers.grid_search(score(mk), [peers.LogGrid('q_velocity', 1e-5, 1e5, 1),
-                                           peers.LogGrid('q_load', 1e-2, 1e10, 1)])
-    fine = peers.grid_search(score(mk), [
-        peers.LogGrid('q_velocity', coarse.values['q_velocity'] / 10,
-                      coarse.values['q_velocity'] * 10, 4),
-        peers.LogGrid('q_load', coarse.values['q_load'] / 10, coarse.values['q_load'] * 10, 4)])
-    res['motor-kf'] = {**_metrics(test, mk(test, *fine.values.values())),
-                       'tuning_rmse': fine.score, 'model': om.name}
-    picks['motor-kf'] = _pick_record(fine, {'q_velocity': 'rad^2/s^3', 'q_load': 'rad^2/s^5'})
-    picks['motor-kf']['coarse'] = _pick_record(coarse, {})
+        coarse = peers.grid_search(score(mk), [peers.LogGrid('q_velocity', 1e-5, 1e5, 1),
+                                               peers.LogGrid('q_load', 1e-2, 1e10, 1)])
+        qw, ql = coarse.values['q_velocity'], coarse.values['q_load']
+        fine = peers.grid_search(score(mk), [peers.LogGrid('q_velocity', qw / 10, qw * 10, 4),
+                                             peers.LogGrid('q_load', ql / 10, ql * 10, 4)])
+        res[name] = {**_metrics(test, mk(test, *fine.values.values())),
+                     'tuning_rmse': fine.score, 'model': om.name}
+        picks[name] = _pick_record(fine, {'q_velocity': 'rad^2/s^3', 'q_load': 'rad^2/s^5'})
+        picks[name]['coarse'] = _pick_record(coarse, {})
     return res, picks
 
 
@@ -481,6 +492,8 @@ def _limits(row: dict) -> str:
 
 def _peer_edge(peer: str) -> str:
     return {'motor-kf': 'has the true motor data and no identification',
+            'motor-kf (identified)': 'is a Kalman filter on the same identified motor, its '
+                                     'noise intensities tuned on the truth',
             'ca-kf': 'uses the position only (the package also weighs the noisy current)',
             'fd+lowpass': 'uses the position only',
             'fd': 'uses the position only'}.get(peer, '')
@@ -501,7 +514,7 @@ def accuracy(quick: bool, only: Optional[str] = None) -> list:
             runs[which] = run_plant(cfg_run.scenario(), duration, DT)
         test, tune = runs['test'], runs['tune']
         res, diag = {}, {}
-        result = None
+        result = cfg = None
         try:
             values, result = identified_values(base, tune)
             cfg = build(values)
@@ -520,15 +533,19 @@ def accuracy(quick: bool, only: Optional[str] = None) -> list:
                               'failed': f'{type(e).__name__}: {e}'}
             print(f'  accuracy: {scn.name}: the package failed: {e!r}', file=sys.stderr)
         res['paper'] = _estimate(build(_paper_values(base)), test, base.motor)
-        peer_res, picks = run_peers(scn, base, tune, test)
+        peer_res, picks = run_peers(scn, base, tune, test, cfg)
         res.update(peer_res)
         best = min((m for m in PEERS if m in res), key=lambda m: res[m]['rmse'])
+        same = min((m for m in SAME_INFORMATION if m in res), key=lambda m: res[m]['rmse'])
         row = {'scenario': scn.name, 'config': scn.config, 'duration': duration,
                'test_changes': scn.test, 'tune_changes': scn.tune,
                'results': res, 'picks': picks, 'diagnostics': diag,
                'identified': _identified_summary(result, base.motor) if result else {},
                'identify_warnings': list(result.warnings) if result else [],
                'best_peer': best, 'ratio': res['package']['rmse'] / res[best]['rmse']
+               if math.isfinite(res['package']['rmse']) else math.inf,
+               'best_same_information': same,
+               'ratio_same_information': res['package']['rmse'] / res[same]['rmse']
                if math.isfinite(res['package']['rmse']) else math.inf,
                'seconds': time.perf_counter() - t0}
         row['limits'] = _limits(row)
@@ -663,7 +680,9 @@ def accuracy_markdown(acc: list) -> list:
               '*ca-kf* = constant-acceleration Kalman filter on the position only; *motor-kf* '
               '= Kalman filter on the true motor with a load state (the servo: the measured '
               'current as its input; the others: the `full` form of the package, the voltage '
-              'as input). The Kalman filters are steady-state, discretised exactly '
+              'as input); *motor-kf (identified)* = the same filter on the motor data '
+              '`identify` gave the package (what a user without the true motor data runs). '
+              'The Kalman filters are steady-state, discretised exactly '
               '(`benchmarks/peers.py`). Every method gets the same measured samples.', '']
     lines += ['Velocity RMSE / max |error| [rad/s] on the test run after t = 0.5 s '
               f'({acc[0]["duration"]:g} s runs). *predicted*: the noise-predicted velocity std '
@@ -698,17 +717,22 @@ def accuracy_markdown(acc: list) -> list:
                              f'{p["value"]:.4g}{sat} | {p["lo"]:.3g} .. {p["hi"]:.3g} | '
                              f'{p["points"]} | {r["results"][m]["tuning_rmse"]:.3g} |')
     lines += ['', '### Package against the best peer', '',
-              'Ratio = package RMSE / best peer RMSE (met: <= 1). What limits the package, '
-              'from the diagnostics below.', '',
-              '| scenario | package | best peer | ratio | verdict | what limits it |',
-              '|---|---|---|---|---|---|']
+              'Ratio = package RMSE / best peer RMSE (met: <= 1), against every peer (the '
+              'motor-kf on the true motor included: a bound no user with a real motor has) '
+              'and against the peers with the information the package has (no true motor '
+              'data). What limits the package, from the diagnostics below.', '',
+              '| scenario | package | best peer | ratio | verdict | best peer, same '
+              'information | ratio | verdict | what limits it |',
+              '|---|---|---|---|---|---|---|---|---|']
     for r in acc:
-        best = r['best_peer']
-        ratio = r['ratio']
-        verdict = 'met' if ratio <= 1.0 else f'missed: ratio {_num(ratio)}'
-        lines.append(f'| {r["scenario"]} | {r["results"]["package"]["rmse"]:.3g} | {best} '
-                     f'{r["results"][best]["rmse"]:.3g} | {_num(ratio)} | {verdict} | '
-                     f'{r["limits"] if ratio > 1.0 else "-"} |')
+        res = r['results']
+        cells = []
+        for best, ratio in ((r['best_peer'], r['ratio']),
+                            (r['best_same_information'], r['ratio_same_information'])):
+            verdict = 'met' if ratio <= 1.0 else f'missed: ratio {_num(ratio)}'
+            cells.append(f'{best} {res[best]["rmse"]:.3g} | {_num(ratio)} | {verdict}')
+        lines.append(f'| {r["scenario"]} | {res["package"]["rmse"]:.3g} | {" | ".join(cells)} | '
+                     f'{r["limits"] if r["ratio"] > 1.0 else "-"} |')
     lines += ['', '### Diagnostics', '',
               'RMSE / max [rad/s] on the test run. *true motor*: the pipeline of the package with '
               'the true motor parameters in place of the identified ones (the noise model of '

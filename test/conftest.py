@@ -19,6 +19,7 @@ Every ROS process a test starts keeps DDS discovery on this machine
 parallel runs and other machines never see each other's topics.
 """
 
+import itertools
 import os
 
 import pytest
@@ -39,6 +40,9 @@ def config_path(name: str) -> str:
     return os.path.join(CONFIG, name)
 
 
+_DOMAINS = itertools.count(0, 37)  # 37 is prime to 100: 100 tests before a domain repeats
+
+
 @pytest.fixture
 def ctms():
     """Return the CTMS permanent-magnet motor's Config."""
@@ -51,10 +55,12 @@ def ros(request):
     """An rclpy context and executor of this test's own, in a DDS domain of its own."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
-    # one domain per test (and per pytest process): parallel runs never meet. Domains stay
-    # in 1..100: Fast DDS takes ports 7400 + 250 * domain + ..., and above domain 101 they
-    # fall into Linux's ephemeral port range, where another socket can hold them.
-    os.environ['ROS_DOMAIN_ID'] = str(1 + (os.getpid() + hash(request.node.name)) % 100)
+    # one domain per test (and per pytest process): parallel runs never meet, and tests
+    # that follow each other never share one (a process of the last test still shutting
+    # down on a loaded machine cannot publish into this one). Domains stay in 1..100:
+    # Fast DDS takes ports 7400 + 250 * domain + ..., and above domain 101 they fall into
+    # Linux's ephemeral port range, where another socket can hold them.
+    os.environ['ROS_DOMAIN_ID'] = str(1 + (os.getpid() + next(_DOMAINS)) % 100)
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     rclpy.init()
     ex = SingleThreadedExecutor()

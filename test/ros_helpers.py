@@ -37,9 +37,21 @@ def overrides(config: str, **extra) -> List[Parameter]:
     return [Parameter(k, value=v) for k, v in vals.items()]
 
 
+# A spin_until timeout only bounds a failure (a passing test returns as soon as its
+# condition holds). Several nodes on one SingleThreadedExecutor beside busy processes run
+# far below real time (~64 ms per simulated 1 ms sample was seen with two busy loops on
+# two cores), so the timeouts written in the tests, sized for a quiet machine, are
+# stretched by this factor.
+SLOW = 4.0
+
+
 def spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool],
                timeout: float) -> bool:
-    """Spin until cond() holds or timeout [s] passes; return cond()."""
+    """Spin until cond() holds or SLOW x timeout [s] passes; return cond()."""
+    return _spin(executor, cond, SLOW * timeout)
+
+
+def _spin(executor: SingleThreadedExecutor, cond: Callable[[], bool], timeout: float) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if cond():
@@ -49,8 +61,8 @@ def spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool],
 
 
 def spin_for(executor: SingleThreadedExecutor, seconds: float) -> None:
-    """Spin for a while."""
-    spin_until(executor, lambda: False, seconds)
+    """Spin for a while (not stretched: it waits for nothing)."""
+    _spin(executor, lambda: False, seconds)
 
 
 class NodeProcess:

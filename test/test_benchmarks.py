@@ -65,13 +65,18 @@ def test_benchmarks_quick_mode_writes_a_full_report(tmp_path):
     for name in SCENARIOS:
         row = next(line for line in results if line.startswith(f'| {name}'))
         cells = [c.strip() for c in row.strip('|').split('|')]
-        assert len(cells) == 9, row  # scenario, package, predicted, peak, paper, 4 peers
-        scored = [1, 4, 8] if name == 'field, sensorless' else [1, 4, 5, 6, 7, 8]
+        # scenario, package, predicted, peak, paper, 5 peers (the motor-kf twice)
+        assert len(cells) == 10, row
+        scored = [1, 4, 8, 9] if name == 'field, sensorless' else [1, 4, 5, 6, 7, 8, 9]
         assert all(re.fullmatch(r'[-+0-9.e]+ / [-+0-9.e]+', cells[k]) for k in scored), row
         assert all(math.isfinite(float(c)) and float(c) > 0 for c in cells[2:4]), row
         assert any(line.startswith(f'| {name}') for line in verdict)
         tuned = [line for line in picks if line.startswith(f'| {name}')]
         assert any('| motor-kf | q_load' in line for line in tuned), tuned
+        assert any('| motor-kf (identified) | q_load' in line for line in tuned), tuned
+        # the verdict against every peer and against the peers with the same information
+        v = next(line for line in verdict if line.startswith(f'| {name}'))
+        assert len([c for c in v.strip('|').split('|')]) == 9, v
         if name != 'field, sensorless':  # no encoder: no fd, fd+lowpass, ca-kf
             assert any('| fd+lowpass | cutoff' in line for line in tuned), tuned
             assert any('| ca-kf | q ' in line for line in tuned), tuned

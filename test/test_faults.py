@@ -105,9 +105,13 @@ def test_clock_switching_to_sim_time(ros):
     simt = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml',
                                                        simulator__publish_clock=True))
     ros.add_node(simt)
+    # on a loaded machine the observer may still be working through the wall simulator's
+    # queued samples (epoch stamps): wait until it takes the sim-time ones (~0 s)
+    assert spin_until(ros, lambda: obs.stream.last_sample['stamp_ns'] < 10 ** 12, 30.0)
+    assert obs.estimator.events['time_jump_reset'] >= 1  # stamps went from epoch to ~0
     before = obs.published
     assert spin_until(ros, lambda: obs.published > before + 300, 20.0)
-    assert obs.estimator.events['time_jump_reset'] >= 1  # stamps went from epoch to ~0
+    assert obs.estimator.events['time_jump_reset'] == 1  # once, at the switch
     assert obs.get_clock().now().nanoseconds < 100 * 10 ** 9  # the node clock is /clock
     for n in (obs, simt):
         n.destroy_node()

@@ -251,12 +251,21 @@ def test_parameter_changes_through_the_real_services(ros):
     assert obs.estimator.design.gains == (300.0, 5.0)
     assert spin_until(ros, lambda: len(lis.estimate_msgs) > n_before + 100, 20.0)
     # no jump in the estimate across the change: per sample period, from the stamps (on a
-    # loaded machine the listener may miss messages, best effort)
+    # loaded machine the listener may miss messages, best effort). A silence of the input
+    # longer than limits.max_gap (an observer stalled by the load, its queue overflowing)
+    # re-initialises the estimate by design: such steps are left out, and each must be a
+    # counted re-initialisation.
     msgs = lis.estimate_msgs[n_before - 20:n_before + 20]
     v = np.array([m.velocity[0] for m in msgs])
     ns = np.array([m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in msgs])
-    periods = np.maximum(np.round(np.diff(ns) / 1e6), 1.0)  # 1 ms samples
-    assert np.max(np.abs(np.diff(v)) / periods) < 0.05
+    steps = np.diff(ns)
+    periods = np.maximum(np.round(steps / 1e6), 1.0)  # 1 ms samples
+    within = (steps > 0) & (steps <= obs.estimator.limits.max_gap * 1e9)
+    events = dict(obs.estimator.events)
+    assert np.count_nonzero(~within) <= events.get('gap_reinit', 0), (steps.tolist(), events)
+    assert np.count_nonzero(within) >= 30, (steps.tolist(), events)
+    jumps = np.abs(np.diff(v))[within] / periods[within]
+    assert np.max(jumps) < 0.05, (steps.tolist(), np.diff(v).tolist(), events)
     # a motor parameter that breaks physics: rejected by the core's rule
     r = call(set_one, SetParameters.Request(parameters=[_msg('motor.inertia', 0.0)]), ros)
     assert not r.results[0].successful

@@ -34,7 +34,8 @@ Subscribes:
 With many joints the Float64 topics are per joint: <joint>/armature_current, ...
 
 Every message of one sample carries the same stamp, the simulated time (from 0 with
-publish_clock, else from the node clock at start). motor.* and
+publish_clock, else from the node clock at start; with publish_clock the sample at 0 is
+not published: a zero stamp means "not stamped"). motor.* and
 sensors.current_noise_std (many joints: <joint>.motor.*, ...) may be changed at
 runtime: the plant changes from the next step on (the state is kept).
 """
@@ -246,6 +247,11 @@ class SimulatorNode(Node):
         if self._clock_pub is not None:
             self._clock_pub.publish(ClockMsg(clock=stamp))
         samples = [sj.sample(self._k, t, self._dt) for sj in self.joints]
+        if ns == 0:
+            # a zero stamp means "not stamped" in ROS (the observer then takes the receive
+            # time, which on a busy machine lies after the next samples' stamps): the
+            # sample at sim time 0 is simulated but not published
+            return
         # held inputs first, then the trigger, so one sample's values arrive together
         for sj, (meas, _, _, _) in zip(self.joints, samples):
             sj.publish_held(t, meas)
