@@ -655,24 +655,44 @@ def _electrics(d: _Data, kind: str, result: Identification) -> Optional[Dict[str
         beta, gamma = 10.0 ** theta[1], coef[0]
     L = 1.0 / gamma if gamma > 0 else math.nan
     R_, K_e = alpha * L, beta * L
-    # uncertainty: the curvature of the likelihood in (log alpha [, log beta]) and the
-    # least-squares covariance of the linear part, both for the effective number of
-    # independent residuals (output-error residuals are correlated: n (1 - rho)/(1 + rho))
+    # uncertainty: the curvature of the profiled likelihood in (log alpha [, log beta])
+    # and the least-squares covariance of the linear part, both for the effective number
+    # of independent residuals (output-error residuals are correlated: n (1 - rho)/(1 + rho)).
+    # The linear part's least-squares covariance holds alpha fixed; R i and K omega are
+    # nearly collinear when the current follows the speed (a viscous load), so the linear
+    # part moves with alpha: its sensitivity d coef / d theta carries alpha's variance
+    # into K and L (without it K's std came out a hundred times too small).
     X = basis(theta, d.train)
     e = i_m[d.train] - X @ coef
     rho = float(np.clip(np.dot(e[:-1], e[1:]) / max(np.dot(e, e), 1e-300), 0.0, 0.999))
     n = len(e) * (1 - rho) / (1 + rho)
     std_t = _hessian_std(lambda th: n * cost(th) / (2 * max(resid, 1e-300)), theta, h=1e-4)
     try:
-        cov = resid * np.linalg.inv(X.T @ X) * len(e) / n
-        std_c = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        cov_c = resid * np.linalg.inv(X.T @ X) * len(e) / n
     except np.linalg.LinAlgError:
-        std_c = np.full(X.shape[1], math.nan)
-    rel_alpha = math.log(10.0) * float(std_t[0])
-    if kind == 'armature':
-        rel_beta, rel_gamma = std_c[0] / abs(beta), std_c[1] / abs(gamma)
-    else:
-        rel_beta, rel_gamma = math.log(10.0) * float(std_t[1]), std_c[0] / abs(gamma)
+        cov_c = np.full((X.shape[1], X.shape[1]), math.nan)
+    h = 1e-5
+    D = np.column_stack([(fit(theta + h * ei, d.train)[0] - fit(theta - h * ei, d.train)[0]) /
+                         (2 * h) for ei in np.eye(len(theta))])
+    S_t = np.diag(std_t ** 2)
+    k_t = len(theta)
+    cov = np.block([[S_t, S_t @ D.T], [D @ S_t, cov_c + D @ S_t @ D.T]])
+    ln10 = math.log(10.0)
+    g_gamma = np.zeros(len(cov))
+    if kind == 'armature':  # theta = (log alpha); coef = (beta, gamma, initial)
+        g_gamma[k_t + 1] = -1.0 / gamma
+        g_K = g_gamma.copy()
+        g_K[k_t] = 1.0 / beta if beta else math.nan
+    else:  # theta = (log alpha, log beta); coef = (gamma, initial)
+        g_gamma[k_t] = -1.0 / gamma
+        g_K = g_gamma.copy()
+        g_K[1] = ln10
+    g_R = g_gamma.copy()
+    g_R[0] = ln10
+
+    def rel(g):  # the std of log(x), x = R, K or L: its relative std
+        return float(np.sqrt(max(g @ cov @ g, 0.0))) if np.all(np.isfinite(g)) else math.nan
+
     X_t = basis(theta, d.test)
     coef_t, _ = np.linalg.lstsq(X_t[:, -1:], i_m[d.test] - X_t[:, :-1] @ coef[:-1],
                                 rcond=None)[:2]
@@ -680,8 +700,8 @@ def _electrics(d: _Data, kind: str, result: Identification) -> Optional[Dict[str
     spread = max(float(np.linalg.norm(i_m[d.test] - i_m[d.test].mean())), 1e-300)
     result.quality['current_fit_held_out [%]'] = float(
         100.0 * (1.0 - np.linalg.norm(test) / spread))
-    return {'R': R_, 'L': L, 'K': K_e,
-            'rel_std': np.array([rel_alpha, rel_beta, rel_gamma])}
+    rel_std = {'R': rel(g_R), 'K': rel(g_K), 'L': rel(g_gamma)}
+    return {'R': R_, 'L': L, 'K': K_e, 'rel_std': rel_std}
 
 
 def _observer_noise(d: _Data, structure: str, c: float, b: float,
@@ -781,7 +801,14 @@ def identify(samples: Dict[str, np.ndarray], seed: MotorParameters, structure: s
     # J: from the back-EMF constant (SI: the torque constant), or a given torque constant
     J_note = ''
     torque_const = seed.torque_constant if kind == 'armature' else seed.Laf
-    if elec is not None and elec['rel_std'][1] < 0.2 and elec['K'] > 0:
+    if elec is not None and not elec['K'] > 0:
+        result.warnings.append(
+            f"the back-EMF constant fitted from the voltage is {elec['K']:.3g} V*s/rad, not "
+            'positive: the current equation does not fit the recorded voltage (a voltage that '
+            'changes within a sample period, a voltage signal that is not what the drive '
+            'applies, or a back-EMF too small against R i to see); R and L may be biased, and '
+            "J is taken from the seed's torque constant")
+    if elec is not None and elec['rel_std']['K'] < 0.2 and elec['K'] > 0:
         K = elec['K']
         J = K / c
         J_note = 'from the back-EMF constant (voltage) and c'
@@ -813,10 +840,9 @@ def identify(samples: Dict[str, np.ndarray], seed: MotorParameters, structure: s
     est['current noise'] = Estimate(d.sigma_i, math.nan, 'A')
     if elec is not None:
         rel = elec['rel_std']
-        est['R'] = Estimate(elec['R'], elec['R'] * math.hypot(rel[0], rel[2]), 'ohm')
-        est['L'] = Estimate(elec['L'], elec['L'] * rel[2], 'H')
-        est['K (back-EMF)'] = Estimate(elec['K'], elec['K'] * math.hypot(rel[1], rel[2]),
-                                       'V*s/rad')
+        est['R'] = Estimate(elec['R'], abs(elec['R']) * rel['R'], 'ohm')
+        est['L'] = Estimate(elec['L'], abs(elec['L']) * rel['L'], 'H')
+        est['K (back-EMF)'] = Estimate(elec['K'], abs(elec['K']) * rel['K'], 'V*s/rad')
     for name, e in est.items():
         if e.poorly_excited:
             result.warnings.append(f'{name} = {e.value:.4g} +- {e.std:.2g} {e.unit}: poorly '

@@ -80,6 +80,24 @@ def test_a_motor_with_voltage_gives_its_electrics_and_j():
     assert r.quality['current_fit_held_out [%]'] > 95
 
 
+def test_the_electrics_uncertainty_covers_the_error_and_a_bad_fit_is_reported():
+    """CTMS: R i and K omega are nearly collinear (the current follows the speed), so K's
+    std must carry R's: the errors lie within 3 std. A square wave that switches between
+    samples (the drive does not hold what it reports over the period) fits a back-EMF of
+    the wrong sign: reported, and J is then not taken from it."""
+    s, m = _samples('ctms_pm_motor.yaml', 12.0)  # 0.5 Hz: switches on sample instants
+    e = identify(s, replace(m, K=0.0, Laf=1.0, iw=1.0)).estimates
+    for name, true in (('R', m.Rt), ('L', m.Lt), ('K (back-EMF)', m.K)):
+        assert abs(e[name].value - true) <= 3 * e[name].std, (name, e[name], true)
+    s, m = _samples('ctms_pm_motor.yaml', 12.0, simulator__voltage__frequency=0.3,
+                    simulator__voltage__step_time=0.25)
+    r = identify(s, m)
+    assert r.estimates['K (back-EMF)'].value < 0 < r.estimates['K (back-EMF)'].std
+    assert any('back-EMF constant fitted from the voltage' in w and 'not positive' in w
+               for w in r.warnings), r.warnings
+    assert math.isclose(r.estimates['J'].value, m.K / r.estimates['K/J'].value)
+
+
 def test_a_series_motor_with_voltage():
     s, m = _samples('series_chiasson_mehta.yaml', 12.0, simulator__voltage__profile='square',
                     simulator__voltage__frequency=0.5, simulator__voltage__amplitude=10.0,
