@@ -14,29 +14,30 @@
 
 """ros2 launch dcmotor_observer demo.launch.py [config:=<file>] [executor:=events|single]."""
 
-import os
-
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from dcmotor_observer.paths import config_file
+
+
+def _nodes(context):
+    # a shipped config by name or a path; anything else stops the launch with the reason
+    config = config_file(LaunchConfiguration('config').perform(context))
+    executor = ['--executor', LaunchConfiguration('executor')]
+    return [Node(package='dcmotor_observer', executable=name, name=name, parameters=[config],
+                 arguments=executor, output='screen') for name in ('observer', 'simulator')]
 
 
 def generate_launch_description():
     """Start the simulator and the observer with one parameter file."""
-    default = os.path.join(get_package_share_directory('dcmotor_observer'), 'config',
-                           'ctms_pm_motor.yaml')
-    config = LaunchConfiguration('config')
-    executor = ['--executor', LaunchConfiguration('executor')]
     return LaunchDescription([
-        DeclareLaunchArgument('config', default_value=default,
-                              description='parameter file for both nodes'),
+        DeclareLaunchArgument('config', default_value='ctms_pm_motor.yaml',
+                              description='parameter file for both nodes: a path, or the '
+                                          'name of a shipped config'),
         DeclareLaunchArgument('executor', default_value='events',
                               description='rclpy executor of both nodes: events (about 5x '
                                           'cheaper per message) or single'),
-        Node(package='dcmotor_observer', executable='observer', name='observer',
-             parameters=[config], arguments=executor, output='screen'),
-        Node(package='dcmotor_observer', executable='simulator', name='simulator',
-             parameters=[config], arguments=executor, output='screen'),
+        OpaqueFunction(function=_nodes),
     ])

@@ -19,27 +19,36 @@
 
 For a robot whose ros2_control joint_state_broadcaster publishes /joint_states with the
 current in effort: config:=diff_drive.yaml (a two-wheel base) or six_joint_arm.yaml (a
-six-joint arm) as examples, or the file ``identify`` wrote from a recording of the robot.
+six-joint arm) as examples (a shipped config by name), or the path of the file
+``identify`` wrote from a recording of the robot.
 The estimate goes to <namespace>/estimate (a JointState with every joint), the status of
 each joint to /diagnostics.
 """
 
-import os
-
-from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from dcmotor_observer.paths import config_file
+
+
+def _observer(context):
+    # a shipped config by name (diff_drive.yaml) or a path; anything else stops the launch
+    # with the reason, instead of launch_ros's warning and a node on default parameters
+    config = config_file(LaunchConfiguration('config').perform(context))
+    return [Node(package='dcmotor_observer', executable='observer', name='observer',
+                 namespace=LaunchConfiguration('namespace'), parameters=[config],
+                 remappings=[('joint_states', LaunchConfiguration('joint_states'))],
+                 arguments=['--executor', LaunchConfiguration('executor')], output='screen')]
 
 
 def generate_launch_description():
     """Start the observer with a parameter file, its input remapped."""
-    default = os.path.join(get_package_share_directory('dcmotor_observer'), 'config',
-                           'diff_drive.yaml')
     return LaunchDescription([
-        DeclareLaunchArgument('config', default_value=default,
-                              description='parameter file (io.joint_names: the joints)'),
+        DeclareLaunchArgument('config', default_value='diff_drive.yaml',
+                              description='parameter file (io.joint_names: the joints): a '
+                                          'path, or the name of a shipped config'),
         DeclareLaunchArgument('joint_states', default_value='/joint_states',
                               description='the JointState topic of the robot'),
         DeclareLaunchArgument('namespace', default_value='',
@@ -47,9 +56,5 @@ def generate_launch_description():
         DeclareLaunchArgument('executor', default_value='events',
                               description='rclpy executor: events (about 5x cheaper per '
                                           'message) or single'),
-        Node(package='dcmotor_observer', executable='observer', name='observer',
-             namespace=LaunchConfiguration('namespace'),
-             parameters=[LaunchConfiguration('config')],
-             remappings=[('joint_states', LaunchConfiguration('joint_states'))],
-             arguments=['--executor', LaunchConfiguration('executor')], output='screen'),
+        OpaqueFunction(function=_observer),
     ])
