@@ -53,15 +53,11 @@ os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
-CLK_TCK = os.sysconf('SC_CLK_TCK')
+sys.path.insert(0, HERE)
+
+from live import cpu_seconds  # noqa: E402, I100, I202 (utime + stime, from /proc)
+
 JOINTS = 6
-
-
-def _cpu(pid: int) -> float:
-    """Return a process's utime + stime [s]."""
-    with open(f'/proc/{pid}/stat') as f:
-        fields = f.read().rsplit(')', 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
 def files(tmp: str) -> dict:
@@ -188,7 +184,7 @@ def run_setup(name: str, observer_files, sim_file: str, duration: float, counter
         started = time.monotonic() - t_start
         counter.spin(1.0)
         counter.counts = {}
-        before = sum(_cpu(p.pid) for p in obs)
+        before = sum(cpu_seconds(p.pid) for p in obs)
         sim = subprocess.Popen([sys.executable, os.path.abspath(__file__), '--role', 'source',
                                 '--file', sim_file, '--duration', str(duration),
                                 '--subscribers', str(len(obs))], cwd=ROOT,
@@ -201,9 +197,9 @@ def run_setup(name: str, observer_files, sim_file: str, duration: float, counter
                 sim.poll() is None or counter.last is None or
                 time.monotonic() - counter.last < 1.0):
             counter.spin(0.1)
-            trace.append((time.monotonic() - t0, sum(_cpu(p.pid) for p in obs) - before,
+            trace.append((time.monotonic() - t0, sum(cpu_seconds(p.pid) for p in obs) - before,
                           sum(counter.counts.values())))
-        cpu = sum(_cpu(p.pid) for p in obs) - before
+        cpu = sum(cpu_seconds(p.pid) for p in obs) - before
         report = json.loads(sim.communicate(timeout=30)[0].strip().splitlines()[-1])
     finally:
         from dcmotor_observer.nodes.demo import stop_processes

@@ -194,7 +194,8 @@ def relay(args) -> int:
 
 
 # ------------------------------------------------------------------- orchestration
-def _cpu_seconds(pid: int) -> float:
+def cpu_seconds(pid: int) -> float:
+    """Return a process's utime + stime [s] (all its threads, from /proc)."""
     with open(f'/proc/{pid}/stat') as f:
         fields = f.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLK_TCK  # utime, stime
@@ -222,9 +223,9 @@ def one_run(dut: str, executor: str, rate: float, duration: float,
                              env=env, stdout=subprocess.PIPE, text=True)
     try:
         time.sleep(max(0.0, start_at - time.time()))
-        cpu0, w0 = _cpu_seconds(dut_p.pid), time.monotonic()
+        cpu0, w0 = cpu_seconds(dut_p.pid), time.monotonic()
         src_out, _ = src_p.communicate(timeout=duration * 5 + 60)
-        cpu1, w1 = _cpu_seconds(dut_p.pid), time.monotonic()
+        cpu1, w1 = cpu_seconds(dut_p.pid), time.monotonic()
         sink_out, _ = sink_p.communicate(timeout=60)
     finally:
         from dcmotor_observer.nodes.demo import stop_processes
