@@ -26,8 +26,10 @@ def _nodes(context):
     # a shipped config by name or a path; anything else stops the launch with the reason
     config = config_file(LaunchConfiguration('config').perform(context))
     executor = ['--executor', LaunchConfiguration('executor')]
-    return [Node(package='dcmotor_observer', executable=name, name=name, parameters=[config],
-                 arguments=executor, output='screen') for name in ('observer', 'simulator')]
+    return [Node(package='dcmotor_observer', executable='observer', name='observer',
+                 parameters=[config], arguments=executor, output='screen'),
+            Node(package='dcmotor_observer', executable='simulator', name='simulator',
+                 parameters=[config], arguments=executor, output='screen')]
 
 
 def generate_launch_description():
