@@ -121,25 +121,35 @@ def test_the_simulator_applies_motor_changes_at_runtime_and_refuses_read_only_on
                    simulator__initial_velocity=0.0, simulator__wait_for_subscriber=False,
                    simulator__wait_for_truth_subscriber=True)
     sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml', **changes))
-    truth = []
+    truth = {}  # sample index (from the stamp) -> true velocity
     lis = Node('test_truth')
-    lis.create_subscription(JointState, 'true_state', lambda m: truth.append(m.velocity[0]),
-                            SENSOR_QOS)
+
+    def on_truth(m):
+        ns = m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec
+        truth[round((ns - sim._origin_ns) / 1e6)] = m.velocity[0]  # 1 ms samples
+    lis.create_subscription(JointState, 'true_state', on_truth, SENSOR_QOS)
     for n in (sim, lis):
         ros.add_node(n)
     assert spin_until(ros, lambda: len(truth) > 100, 20.0)
     r = sim.set_parameters([Parameter('motor.inertia', value=1.0)])[0]
     assert r.successful, r.reason
-    n0 = len(truth)
-    assert spin_until(ros, lambda: len(truth) > n0 + 200, 20.0)
+    # the plant changes at the simulator's next sample; on a loaded machine the listener
+    # is behind it, so the change is found by the stamps, not by how many arrived
+    k0 = sim._k
+    assert spin_until(ros, lambda: max(truth) > k0 + 200, 20.0)
     cfg = build(paramfile.load(CTMS) | {k.replace('__', '.'): v for k, v in changes.items()},
                 observer=False)
     sc = cfg.scenario()
     rep = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, drive=sc.drive)
-    same = [rep.x[-1]] + [rep.step(k / 1000.0)[-1] for k in range(1, n0 + 200)]
-    assert np.allclose(truth[:n0 - 5], same[:n0 - 5], rtol=1e-9, atol=1e-12)  # before
-    slow = np.abs(np.diff(truth[n0 + 20:n0 + 200]))
-    fast = np.abs(np.diff(same[n0 + 20:n0 + 200]))
+    same = [rep.x[-1]] + [rep.step(k / 1000.0)[-1] for k in range(1, k0 + 200)]
+    before = [k for k in sorted(truth) if k < k0]
+    assert len(before) > 100
+    assert np.allclose([truth[k] for k in before], [same[k] for k in before], rtol=1e-9,
+                       atol=1e-12)
+    pairs = [k for k in range(k0 + 1, k0 + 199) if k in truth and k - 1 in truth]
+    assert len(pairs) > 100, len(pairs)  # the listener is best effort: most arrive
+    slow = np.array([abs(truth[k] - truth[k - 1]) for k in pairs])
+    fast = np.array([abs(same[k] - same[k - 1]) for k in pairs])
     assert np.max(slow / fast) < 0.05  # J: 0.01 -> 1 kg*m^2
     r = sim.set_parameters([Parameter('simulator.rate', value=10.0)])[0]
     assert not r.successful and 'read-only' in r.reason
