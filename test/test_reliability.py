@@ -35,7 +35,7 @@ from sensor_msgs.msg import JointState
 
 from conftest import config_path, ROOT
 from dcmotor_observer import paramfile
-from dcmotor_observer.nodes.conversions import SENSOR_QOS
+from dcmotor_observer.nodes.conversions import SENSOR_QOS, stamp_ns
 from dcmotor_observer.nodes.observer_node import ObserverNode
 from dcmotor_observer.nodes.simulator_node import SimulatorNode
 from ros_helpers import Busy, call, NodeProcess, overrides, spin_until, wait_for_service
@@ -125,8 +125,8 @@ def test_the_simulator_applies_motor_changes_at_runtime_and_refuses_read_only_on
     lis = Node('test_truth')
 
     def on_truth(m):
-        ns = m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec
-        truth[round((ns - sim._origin_ns) / 1e6)] = m.velocity[0]  # 1 ms samples
+        # 1 ms samples
+        truth[round((stamp_ns(m.header.stamp) - sim._origin_ns) / 1e6)] = m.velocity[0]
     lis.create_subscription(JointState, 'true_state', on_truth, SENSOR_QOS)
     for n in (sim, lis):
         ros.add_node(n)

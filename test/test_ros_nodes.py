@@ -257,7 +257,7 @@ def test_parameter_changes_through_the_real_services(ros):
     # counted re-initialisation.
     msgs = lis.estimate_msgs[n_before - 20:n_before + 20]
     v = np.array([m.velocity[0] for m in msgs])
-    ns = np.array([m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec for m in msgs])
+    ns = np.array([stamp_ns(m.header.stamp) for m in msgs])
     steps = np.diff(ns)
     periods = np.maximum(np.round(steps / 1e6), 1.0)  # 1 ms samples
     within = (steps > 0) & (steps <= obs.estimator.limits.max_gap * 1e9)
