@@ -40,7 +40,7 @@ from .motors import make_observer_model, make_plant, MotorParameters
 from .noise import inputs_for, predict, Prediction
 from .profiles import Profile
 from .schema import PARAMETER_OF, SCHEMA
-from .simulation import Drive, ModelNoise, Scenario, SensorModel
+from .simulation import Disturbance, Drive, ModelNoise, Scenario, SensorModel
 from .tuning import auto_tune, closed_form_gains, max_rate_tune
 
 
@@ -209,7 +209,8 @@ class Config:
         """Return the simulated run the simulator.* parameters describe."""
         sc = Scenario(plant=self.plant(), x0=self.plant_initial_state(),
                       inputs=self.plant_inputs(), load=self.profile('simulator.load'),
-                      sensors=self.sensors, drive=drive_from(self.values))
+                      sensors=self.sensors, drive=drive_from(self.values),
+                      disturbance=Disturbance(**_fields('Disturbance', self.values)))
         return replace(sc, **changes) if changes else sc
 
 
@@ -226,6 +227,7 @@ def build(params: Dict[str, Any], observer: bool = True, strict: bool = True) ->
     noise = ModelNoise(**_fields('ModelNoise', values))
     limits = limits_from(values)
     drive_from(values)  # the simulated drive's parameters are checked in every build
+    Disturbance(**_fields('Disturbance', values))
     if not observer:
         return Config(values, motor, sensors, noise, limits, warnings=tuple(warnings))
     design = design_from(values, motor, sensors, noise, warnings)

@@ -33,12 +33,11 @@ norm is negative; in the spectral norm that implies sup_t ||exp(Mt)||_2 = 1.
 from dataclasses import asdict, dataclass, field
 import math
 from typing import List, Optional, Sequence, Tuple
-import warnings
 
 import numpy as np
-from scipy.linalg import expm, matrix_balance, solve_continuous_lyapunov
 
 from .errors import FieldError
+from .linalg import balance, expm, solve_continuous_lyapunov
 from .schema import NORMS
 
 EPS = float(np.finfo(float).eps)
@@ -99,9 +98,36 @@ def spectral_abscissa(M) -> float:
     return float(np.max(np.linalg.eigvals(_square(M)).real))
 
 
+MODAL_CONDITION = 1e6  # exp(M t) = V exp(L t) V^-1 when cond(V) is below this
+
+
+def exp_stack(M: np.ndarray, times) -> np.ndarray:
+    """Return exp(M t) for each t of ``times`` (k x n x n).
+
+    By the eigendecomposition M = V L V^-1 when V is well conditioned (relative error about
+    cond(V) eps, below 1e-10), else by one matrix exponential per t.
+    """
+    times = np.asarray(times, dtype=float)
+    w, V = np.linalg.eig(M)
+    try:
+        Vi = np.linalg.inv(V)
+        cond = float(np.linalg.norm(V, 2) * np.linalg.norm(Vi, 2))
+    except np.linalg.LinAlgError:
+        cond = math.inf
+    if cond <= MODAL_CONDITION:
+        with np.errstate(over='ignore', invalid='ignore'):
+            E = (V[None] * np.exp(np.outer(times, w))[:, None, :]) @ Vi
+        return E.real if np.iscomplexobj(E) else E
+    return expm(times[:, None, None] * M[None, :, :])
+
+
 def _norms(M, times) -> np.ndarray:
-    E = expm(np.asarray(times)[:, None, None] * M[None, :, :])
-    return np.linalg.norm(E, ord=2, axis=(1, 2))
+    """Return ||exp(M t)||_2 for each t (the largest eigenvalue of E^T E, vectorised)."""
+    E = exp_stack(M, times)
+    if not np.all(np.isfinite(E)):
+        return np.full(len(E), math.inf)
+    gram = np.einsum('kji,kjl->kil', E, E)
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(gram)[:, -1], 0.0))
 
 
 def _bounded_marginal(M: np.ndarray, tol: float) -> bool:
@@ -120,7 +146,7 @@ def _bounded_marginal(M: np.ndarray, tol: float) -> bool:
     return True
 
 
-def peak_factor(M, rtol: float = 1e-4, max_evaluations: int = 20000) -> Tuple[float, float]:
+def peak_factor(M, rtol: float = 1e-4, max_evaluations: int = 4000) -> Tuple[float, float]:
     """Return (sup_{t>=0} ||exp(M t)||_2, a time where it is reached): the worst growth.
 
     It is 1 (at t = 0) when mu2(M) <= 0, and infinite when exp(Mt) is unbounded (an
@@ -190,31 +216,40 @@ def balancing_weights(M) -> np.ndarray:
     """Return diagonal weights w (powers of 2) that balance M: automatic units.
 
     diag(w) M diag(w)^-1 has rows and columns of comparable norm
-    (scipy.linalg.matrix_balance). For an error in (rad, A, rad/s, rad/s^2)
+    (:func:`dcmotor_observer.linalg.balance`). For an error in (rad, A, rad/s, rad/s^2)
     this is the choice of units in which the error dynamics are least
     non-normal (docs/derivations.md, "Contraction, log norms, Gershgorin").
     """
     M = _square(M)
-    with warnings.catch_warnings(), np.errstate(all='ignore'):
-        warnings.simplefilter('ignore', RuntimeWarning)
-        _, (scale, _) = matrix_balance(M, permute=False, separate=True)
+    with np.errstate(all='ignore'):
+        scale = balance(M)
     w = 1.0 / np.asarray(scale, dtype=float)
     if not np.all(np.isfinite(w)) or np.any(w <= 0):
         return np.ones(M.shape[0])  # degenerate entries (denormals): keep the units
     return w
 
 
+def peak_bound_of(T, w) -> float:
+    """Return cond(R), R = T W^-1: the peak of ||W e(t)|| / ||W e(0)|| the norm ||T e|| allows."""
+    return float(np.linalg.cond(np.asarray(T, dtype=float) / np.asarray(w, dtype=float)))
+
+
 def lyapunov_metric(M, max_peak: float = 10.0, weights: Optional[Sequence[float]] = None,
-                    candidates: int = 48) -> Optional[np.ndarray]:
+                    candidates: int = 48, hints: Sequence[np.ndarray] = (),
+                    rate: Optional[float] = None) -> Optional[np.ndarray]:
     """Return T = R W whose norm ||T e|| certifies the fastest rate for M.
 
     W = diag(weights) fixes the units (default: :func:`balancing_weights`).
     In those units, among P = R^T R solving (Mw + s I)^T P + P (Mw + s I) = -I
-    for shifts s in (0, -spectral abscissa), Mw = W M W^-1, and P = I, pick the
-    one with the most negative log norm whose peak bound cond(R) =
-    sqrt(cond(P)) <= max_peak. Every candidate's log norm is computed
-    exactly, so the choice is heuristic but the certificate is not.
-    Returns None when M is not Hurwitz.
+    for shifts s in (0, -spectral abscissa), Mw = W M W^-1, P = I, and the ``hints``
+    (transforms T found before, e.g. by the tuner or stored in a parameter file), pick the
+    one with the most negative log norm whose peak bound cond(R) = sqrt(cond(P)) <=
+    max_peak. Every candidate's log norm is computed exactly, so the choice is heuristic
+    but the certificate is not. Returns None when M is not Hurwitz.
+
+    ``rate`` [1/s]: pick instead, among the candidates that certify at least this rate,
+    the one with the lowest peak bound (the tuner's choice: a metric with room to spare,
+    which then still certifies the next gains it tries); None when none does.
     """
     M = _square(M)
     n = M.shape[0]
@@ -225,24 +260,57 @@ def lyapunov_metric(M, max_peak: float = 10.0, weights: Optional[Sequence[float]
     best_R, best_mu = np.eye(n), log_norm(Mw)
     if alpha >= 0:
         return None if best_mu >= 0 else W
-    for frac in 1.0 - np.geomspace(1.0, 1e-3, candidates):
-        Ms = Mw - frac * alpha * np.eye(n)  # Mw + s I with s = -frac * alpha > 0
+    found = [(best_R, best_mu, 1.0)]  # (R, log norm, peak bound cond(R))
+    for T in hints:
+        R = np.asarray(T, dtype=float) / w  # T W^-1
+        if np.all(np.isfinite(R)):
+            found.append((R, log_norm(transformed(Mw, R)), float(np.linalg.cond(R))))
+    shifts = -alpha * (1.0 - np.geomspace(1.0, 1e-3, candidates))
+    for P in _shifted_lyapunov(Mw, shifts):
+        P = 0.5 * (P + P.T)
         try:
-            with warnings.catch_warnings():
-                # a near-singular shift only gives a poor candidate, checked below
-                warnings.simplefilter('ignore', RuntimeWarning)
-                P = solve_continuous_lyapunov(Ms.T, -np.eye(n))
-            P = 0.5 * (P + P.T)
             ev = np.linalg.eigvalsh(P)
-            if ev[0] <= 0 or math.sqrt(ev[-1] / ev[0]) > max_peak:
+            if not np.all(np.isfinite(ev)) or ev[0] <= 0 or \
+                    math.sqrt(ev[-1] / ev[0]) > max_peak:
                 continue
             R = np.linalg.cholesky(P / ev[0]).T
         except (np.linalg.LinAlgError, ValueError):
             continue
-        mu = log_norm(transformed(Mw, R))
-        if mu < best_mu:
-            best_R, best_mu = R, mu
-    return best_R @ W
+        found.append((R, log_norm(transformed(Mw, R)), math.sqrt(ev[-1] / ev[0])))
+    found = [f for f in found if f[2] <= max_peak]
+    if rate is None:
+        return min(found, key=lambda f: f[1])[0] @ W
+    enough = [f for f in found if -f[1] >= rate]
+    return min(enough, key=lambda f: f[2])[0] @ W if enough else None
+
+
+def _shifted_lyapunov(Mw: np.ndarray, shifts: np.ndarray):
+    """Yield P solving (Mw + s I)^T P + P (Mw + s I) = -I for each shift s.
+
+    From one eigendecomposition Mw = V L V^-1: P = V^-T X V^-1 with X_ij = -(V^T V)_ij /
+    (l_i + l_j + 2 s), for all shifts at once. Where V is ill-conditioned, one Kronecker
+    solve per shift instead. A candidate only proposes a norm: its log norm is computed
+    exactly by the caller, so an inaccurate P weakens a candidate, never the certificate.
+    """
+    n = Mw.shape[0]
+    w, V = np.linalg.eig(Mw)
+    try:
+        Vi = np.linalg.inv(V)
+        cond = float(np.linalg.norm(V, 2) * np.linalg.norm(Vi, 2))
+    except np.linalg.LinAlgError:
+        cond = math.inf
+    with np.errstate(all='ignore'):
+        if cond <= MODAL_CONDITION:
+            C = V.T @ V
+            X = -C[None] / (w[:, None] + w[None, :] + 2.0 * shifts[:, None, None])
+            P = np.real(Vi.T[None] @ X @ Vi[None])
+            yield from P
+            return
+        for s in shifts:
+            try:
+                yield solve_continuous_lyapunov(Mw.T + s * np.eye(n), -np.eye(n))
+            except np.linalg.LinAlgError:
+                continue
 
 
 @dataclass(frozen=True)
@@ -291,12 +359,14 @@ class Certificate:
 
 def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None,
             max_peak: float = 10.0, dt: Optional[float] = None,
-            transform: Optional[np.ndarray] = None, tol: float = 64 * EPS) -> Certificate:
+            transform: Optional[np.ndarray] = None, tol: float = 64 * EPS,
+            hints: Sequence[np.ndarray] = ()) -> Certificate:
     """Certify (or refuse) that exp(M t) contracts in the chosen norm.
 
     norm: 'spectral' (eq. (10)), 'weighted' (||diag(weights) e||) or 'lyapunov'
     (a P-norm found by :func:`lyapunov_metric`, peak bound <= max_peak).
-    ``transform`` overrides the norm with ||transform e||. dt [s] adds the
+    ``transform`` overrides the norm with ||transform e||; ``hints`` are extra candidate
+    transforms of the lyapunov norm (:func:`lyapunov_metric`). dt [s] adds the
     discrete map's ||exp(M dt)|| and its bound exp(mu dt) in the same norm.
     Contracting means mu < -tol * n * ||T M T^-1||: negative beyond the rounding error of
     the symmetric eigenvalue problem (about eps ||M||), so that a stiff matrix such as
@@ -316,7 +386,7 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
                              f'must be {n} finite numbers > 0')
         T = np.diag(w)
     elif norm == 'lyapunov':
-        T = lyapunov_metric(M, max_peak=max_peak, weights=weights)
+        T = lyapunov_metric(M, max_peak=max_peak, weights=weights, hints=hints)
         if T is None:
             T = np.eye(n)
     else:
@@ -333,7 +403,7 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
     # the units part W of T = R W is its row-norm-free diagonal scaling
     if norm == 'lyapunov' and transform is None:
         w = balancing_weights(M) if weights is None else np.asarray(weights, dtype=float)
-        condR = float(np.linalg.cond(T @ np.diag(1.0 / w)))
+        condR = peak_bound_of(T, w)
     else:
         condR = 1.0 if norm != 'lyapunov' else condT
     threshold = tol * n * float(np.linalg.norm(MT, 2))
@@ -411,7 +481,7 @@ def disturbance_bound(M, T, b, c, rate: float) -> DisturbanceBound:
         scale = float(np.linalg.norm(M, 2))
         t = np.concatenate([[0.0], np.geomspace(1e-4, 40.0 * scale / -alpha, 2000)]) / scale
         with np.errstate(all='ignore'):
-            E = expm(t[:, None, None] * M[None]) @ b
+            E = exp_stack(M, t) @ b
         step_peak = float(np.max(np.abs(E @ c)))
     else:
         step_peak = math.inf

@@ -48,7 +48,9 @@ class ObserverDesign:
 
     norm, weights, max_peak: the norm of the certificate ('spectral', 'weighted' with
     weights, or 'lyapunov' with plain-norm peak bound max_peak). dt [s]: the nominal
-    sample period for the discrete check.
+    sample period for the discrete check. metric: a transform T (n x n) known to certify
+    these gains in the lyapunov norm (found by the tuner, or stored with the gains in a
+    parameter file), tried beside the metric search.
     """
 
     model: ObserverModel
@@ -62,6 +64,7 @@ class ObserverDesign:
     max_peak: float = 10.0
     dt: Optional[float] = None
     initial_velocity: float = 0.0
+    metric: Optional[np.ndarray] = field(default=None, compare=False)
     _system: OutputInjectionSystem = field(init=False, repr=False, compare=False)
     _G: np.ndarray = field(init=False, repr=False, compare=False)
     _w: Optional[np.ndarray] = field(init=False, repr=False, compare=False)
@@ -133,6 +136,15 @@ class ObserverDesign:
         """Return the norm weights (None: spectral norm, or automatic balancing)."""
         return self._w
 
+    @property
+    def hints(self) -> tuple:
+        """Return the candidate certificate transforms besides the search ((metric,) or ())."""
+        if self.metric is None or self.norm != 'lyapunov':
+            return ()
+        T = np.asarray(self.metric, dtype=float)
+        n = self.system.n
+        return (T.reshape(n, n),) if T.size == n * n else ()
+
     def rate(self, candidates: int = 16) -> float:
         """Return the certified rate -mu [1/s] in the design's norm (fast, for tuning)."""
         M = self.error_matrix
@@ -141,13 +153,13 @@ class ObserverDesign:
         if self.norm == 'weighted':
             return -log_norm(transformed(M, np.diag(self._w)))
         T = lyapunov_metric(M, max_peak=self.max_peak, weights=self._w,
-                            candidates=candidates)
+                            candidates=candidates, hints=self.hints)
         return -np.inf if T is None else -log_norm(transformed(M, T))
 
     def certificate(self) -> Certificate:
         """Return the contraction certificate of A - GC, with the structure's conditions."""
         cert = certify(self.error_matrix, norm=self.norm, weights=self._w,
-                       max_peak=self.max_peak, dt=self.dt)
+                       max_peak=self.max_peak, dt=self.dt, hints=self.hints)
         conds = self.conditions()
         failed = [c for c in conds if not c.holds]
         reason = cert.reason

@@ -49,11 +49,12 @@ from operator import mul
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.signal import lfilter
 
 from .design import ObserverDesign
 from .errors import FieldError
+from .linalg import first_order_filter
 
+CLOCKS = ('stamps', 'regular')
 GATE_WINDOW = 7  # values in the outlier gate's median
 GATE_MIN = 3  # the gate needs at least this many
 
@@ -70,7 +71,11 @@ class Limits:
     estimate; a smaller step back is skipped. stale_timeout [s]: a held signal older than
     this is not used. current_outlier_threshold: in current noise stds (0: no gate).
     sample_period [s]: the nominal spacing of the stamps; longer steps count the samples
-    the stamps say are missing (:func:`missing_samples`).
+    the stamps say are missing (:func:`missing_samples`). clock: 'stamps' steps the
+    observer exactly between the stamps; 'regular' takes the drive to sample on a steady
+    clock of sample_period whose stamps jitter (a driver that stamps when it reads), so
+    each step is the whole number of periods nearest to the stamps' step, at least one
+    (:class:`Clock`).
     """
 
     max_abs_position: float = 1.0e6
@@ -83,10 +88,15 @@ class Limits:
     stale_timeout: float = 0.5
     current_outlier_threshold: float = 0.0
     sample_period: float = 1.0e-3
+    clock: str = 'stamps'
 
     def __post_init__(self):
         """Check that every limit is a positive finite number (the threshold may be 0)."""
+        if self.clock not in CLOCKS:
+            raise FieldError('Limits.clock', self.clock, f'is not one of {", ".join(CLOCKS)}')
         for name, value in self.__dict__.items():
+            if name == 'clock':
+                continue
             ok = isinstance(value, (int, float)) and not isinstance(value, bool) and \
                 math.isfinite(value) and (value > 0 or (name == 'current_outlier_threshold'
                                                         and value == 0))
@@ -203,6 +213,61 @@ def policy(t: float, t_last: Optional[float], limits: Limits) -> Tuple[str, Opti
     if dt > limits.max_gap:
         return 'new', 'gap_reinit'
     return 'step', None
+
+
+class Clock:
+    """The times the observer steps to: the stamps, or a regular clock (Limits.clock).
+
+    'regular': from the first sample of an estimate (its stamp t0), the k-th time is t0 +
+    n_k T, n_k the number of periods counted so far: each step adds the whole number of
+    periods nearest to the stamps' step, at least one. Counting in integers keeps one
+    sample and a whole array of them (the same sums in another order) bit for bit equal.
+    """
+
+    def __init__(self, limits: Limits):
+        """Follow ``limits.clock`` with the period ``limits.sample_period``."""
+        self.regular = limits.clock == 'regular'
+        self.period = limits.sample_period
+        self.origin: Optional[float] = None  # the regular clock's t0 [s]
+        self.count = 0  # periods since t0
+        self.stamp: Optional[float] = None  # the last stamp stepped to
+
+    def restart(self) -> None:
+        """Forget the clock: the next sample starts it (a new estimate)."""
+        self.origin, self.count, self.stamp = None, 0, None
+
+    def periods(self, dt, xp=math):
+        """Return the whole periods (>= 1) nearest to stamp steps dt [s] (floats or arrays)."""
+        k = xp.floor(dt / self.period + 0.5)
+        return xp.maximum(k, 1) if xp is np else max(k, 1)
+
+    def times(self, t: np.ndarray) -> np.ndarray:
+        """Return the observer times of the next samples, stamped t [s], and advance."""
+        t = np.asarray(t, dtype=float)
+        if not len(t) or not self.regular:
+            if len(t):
+                self.stamp = float(t[-1])
+            return t
+        prev = np.concatenate([[self.stamp if self.stamp is not None else t[0]], t[:-1]])
+        steps = self.periods(t - prev, np).astype(np.int64)
+        if self.origin is None:
+            self.origin = float(t[0])
+            steps[0] = 0
+        counts = self.count + np.cumsum(steps)
+        self.count, self.stamp = int(counts[-1]), float(t[-1])
+        return self.origin + counts * self.period
+
+    def time(self, t: float) -> float:
+        """Return the observer time of one sample stamped t [s], and advance."""
+        if not self.regular:
+            self.stamp = t
+            return t
+        if self.origin is None:
+            self.origin, self.count = t, 0
+        else:
+            self.count += int(self.periods(t - self.stamp))
+        self.stamp = t
+        return self.origin + self.count * self.period
 
 
 def missing_samples(dt, period: float, xp=math):
@@ -476,7 +541,7 @@ class ResidualMonitor:
     def update_block(self, t: np.ndarray, R: np.ndarray) -> None:
         """Take the residuals of a run of accepted samples of one estimate (N x m).
 
-        The same recursion as :meth:`update_one`, vectorised: the averages by lfilter,
+        The same recursion as :meth:`update_one`, vectorised: the averages by a first-order filter,
         the episodes by run lengths.
         """
         N = len(t)
@@ -494,11 +559,8 @@ class ResidualMonitor:
         tj, Rj, dtj = t[first:], R[first:], dt[first:]
         a = self.alpha
         Q = (Rj / self.sigma) ** 2
-        ema = np.empty_like(Q)
-        for j in range(Q.shape[1]):
-            ema[:, j], _ = lfilter([a], [1.0, a - 1.0], Q[:, j],
-                                   zi=[(1.0 - a) * self._ema[j]])
-        mean, _ = lfilter([a], [1.0, a - 1.0], Rj[:, 0], zi=[(1.0 - a) * self._mean])
+        ema = first_order_filter(np.full(Q.shape[1], 1.0 - a), a * Q, np.asarray(self._ema))
+        mean = first_order_filter(1.0 - a, a * Rj[:, 0], self._mean)
         count = self._count + np.arange(1, len(tj) + 1)
         ratio = np.sqrt(ema / -np.expm1(count * math.log1p(-a))[:, None])
         self._ema, self._mean, self._count = ema[-1].tolist(), float(mean[-1]), int(count[-1])
@@ -606,6 +668,13 @@ class Estimator:
             self.observer = design.make_observer()
         self.design = design
         self._C_rows = tuple(tuple(row) for row in design.system.C.tolist())  # per sample
+        old_clock = getattr(self, 'clock', None)
+        self.clock = Clock(limits)
+        if old_clock is not None:
+            if (old_clock.regular, old_clock.period) == (self.clock.regular, self.clock.period):
+                self.clock = old_clock
+            else:  # another clock: the next sample starts a new estimate on it
+                self.observer.reset()
         self.limits = limits
         if current_noise_std is not None:
             self._noise = current_noise_std
@@ -685,8 +754,13 @@ class Estimator:
         self.counts.skipped[reason] += 1
         self.last_skip = reason
 
+    def _last_stamp(self) -> Optional[float]:
+        """Return the stamp [s] of the last sample stepped to (None: no estimate)."""
+        return self.clock.stamp if self.observer.t is not None else None
+
     def _new_estimate(self, t: float, label: str) -> None:
         self.observer.reset()
+        self.clock.restart()
         self.gate.clear()
         self.counts.events[label] += 1
         if self.monitor is not None:
@@ -701,7 +775,7 @@ class Estimator:
         """
         reason = self.rules.first_failure(sample)
         if reason is None:
-            action, label = policy(sample['t'], self.observer.t, self.limits)
+            action, label = policy(sample['t'], self._last_stamp(), self.limits)
             if action == 'skip':
                 reason = label
         if reason is not None:
@@ -717,7 +791,7 @@ class Estimator:
         obs = self.observer
         try:
             y, u, tau = self.design.model.measure_one(sample)
-            s = obs.step_one(sample['t'], y, u, tau)
+            s = obs.step_one(self.clock.time(sample['t']), y, u, tau)
             phys = self.design.physical_one(s, sample)
             finite = all(map(math.isfinite, phys.values())) and all(map(math.isfinite, s))
         except (ArithmeticError, ValueError):  # math.exp overflow where numpy gives inf
@@ -746,7 +820,7 @@ class Estimator:
         valid = np.array([r is None for r in reasons], dtype=bool)
         rows_out, index_out = [], []
         start = 0
-        t_last = self.observer.t
+        t_last = self._last_stamp()
         while start < N:
             steps, _ = plan(t[start:], valid[start:], t_last, self.limits)
             # runs of used samples: each 'new' starts one
@@ -819,7 +893,7 @@ class Estimator:
             else np.zeros(len(idx), dtype=int)
         Y, U, tau = self.design.model.measurements(part)
         with np.errstate(all='ignore'):
-            states = self.observer.run(sig['t'][idx], Y, U, tau)
+            states = self.observer.run(self.clock.times(sig['t'][idx]), Y, U, tau)
             phys = self.design.physical(states, part)
         ok = np.all(np.isfinite(states), axis=1)
         for v in phys.values():

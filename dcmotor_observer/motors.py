@@ -401,8 +401,12 @@ def _col(values):
 
 
 def _quantum_std(sensors) -> float:
-    """Return the std [rad] of encoder quantisation, q / sqrt(12) (a floor of 1e-12 rad)."""
-    return max(sensors.quantum() / math.sqrt(12.0), 1e-12)
+    """Return the std [rad] of the position's noise (a floor of 1e-12 rad).
+
+    The encoder's quantisation q / sqrt(12) and sensors.position_noise_std, independent.
+    """
+    return max(math.hypot(sensors.quantum() / math.sqrt(12.0), sensors.position_noise_std),
+               1e-12)
 
 
 def _no_process(n):

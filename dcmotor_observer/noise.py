@@ -35,12 +35,12 @@ Nothing here depends on ROS; :mod:`tuning` minimises the predicted velocity erro
 
 from dataclasses import dataclass
 import math
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_lyapunov
 
-from .observer import foh_matrices
+from .linalg import expm, solve_discrete_lyapunov, spectral_radius
+from .observer import generator
 
 
 @dataclass(frozen=True)
@@ -79,13 +79,33 @@ def process_discretised(M: np.ndarray, Qc: np.ndarray, dt: float) -> np.ndarray:
     n = M.shape[0]
     if not np.any(Qc):
         return np.zeros((n, n))
-    V = np.zeros((2 * n, 2 * n))
-    V[:n, :n] = -M
-    V[:n, n:] = Qc
-    V[n:, n:] = M.T
-    E = expm(V * dt)
+    E = expm(_van_loan(M, Qc, dt))
     Q = E[n:, n:].T @ E[:n, n:]
     return 0.5 * (Q + Q.T)
+
+
+def _van_loan(M: np.ndarray, Qc: np.ndarray, dt: float) -> np.ndarray:
+    """Return [[-M, Qc], [0, M^T]] dt, whose exponential gives the discretised Qc."""
+    n = M.shape[0]
+    Y = np.zeros((2 * n, 2 * n))
+    Y[:n, :n] = -M * dt
+    Y[:n, n:] = Qc * dt
+    Y[n:, n:] = M.T * dt
+    return Y
+
+
+def _frechet_adjoint(X: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """Return L(X^T, W), the gradient of tr(W^T exp(X)) with respect to X.
+
+    L(X, E), the Frechet derivative of exp at X in the direction E, is the upper right
+    block of exp([[X, E], [0, X]]); tr(W^T L(X, E)) = tr(L(X^T, W)^T E).
+    """
+    n = X.shape[0]
+    B = np.zeros((2 * n, 2 * n))
+    B[:n, :n] = X.T
+    B[n:, n:] = X.T
+    B[:n, n:] = W
+    return expm(B)[:n, n:]
 
 
 def _scaled_lyapunov(Phi: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -97,7 +117,6 @@ def _scaled_lyapunov(Phi: np.ndarray, Q: np.ndarray) -> np.ndarray:
     Di = np.diag(d)
     Phis, Qs = D @ Phi @ Di, D @ Q @ D
     Ps = solve_discrete_lyapunov(Phis, Qs)
-    Ps = 0.5 * (Ps + Ps.T)
     # a solve that went wrong (a nearly singular system): say so rather than trust it
     resid = np.linalg.norm(Ps - Phis @ Ps @ Phis.T - Qs)
     if not resid <= 1e-6 * max(np.linalg.norm(Qs), np.linalg.norm(Ps)) or \
@@ -106,51 +125,130 @@ def _scaled_lyapunov(Phi: np.ndarray, Q: np.ndarray) -> np.ndarray:
     return Di @ Ps @ Di
 
 
-def predict(system, G: np.ndarray, dt: float, noise: NoiseInputs,
-            velocity_index: int) -> Prediction:
-    """Return the predicted steady-state error and residual of the sampled observer."""
-    G = np.asarray(G, dtype=float)
+@dataclass(frozen=True)
+class _Pass:
+    """The intermediate results of one prediction (what the gradient reuses)."""
+
+    Xf: np.ndarray  # the FOH generator times dt
+    Phi: np.ndarray
+    Gp: np.ndarray
+    Gc: np.ndarray
+    Y: np.ndarray  # Van Loan's matrix
+    F: np.ndarray  # its exponential
+    N: np.ndarray
+    V: np.ndarray
+    K: np.ndarray  # Phi Gc + Gp
+    H: np.ndarray
+    Pz: np.ndarray
+    GcN: np.ndarray
+    Pe: np.ndarray
+    Rr: np.ndarray
+
+
+def _forward(system, G: np.ndarray, dt: float, noise: NoiseInputs) -> Optional[_Pass]:
+    """Return the prediction's intermediate results; None when Phi is not stable."""
     n, m = system.n, system.m
     M = system.error_matrix(G)
-    Phi, Gp, Gc = (x[0] for x in foh_matrices(M, np.array([dt])))
-    if not np.all(np.isfinite(Phi)) or np.max(np.abs(np.linalg.eigvals(Phi))) >= 1.0:
-        inf = np.full(n, math.inf)
-        return Prediction(inf, np.full(m, math.inf), velocity_index, False)
+    Xf = generator(M) * dt
+    E = expm(Xf)
+    Phi, Gamma0, Gamma2 = E[:n, :n], E[:n, n:2 * n], E[:n, 2 * n:]
+    if not np.all(np.isfinite(Phi)) or spectral_radius(Phi) >= 1.0:
+        return None
+    Gc = Gamma2 / dt
+    Gp = Gamma0 - Gc
+    Y = _van_loan(M, noise.process, dt)
+    F = expm(Y) if np.any(noise.process) else np.eye(2 * n)
+    Qd = F[n:, n:].T @ F[:n, n:]
     r = noise.input_effect.shape[1]
     N = np.hstack([G + noise.output_jacobian, noise.input_effect])
     V = np.zeros((m + r, m + r))
     V[:m, :m] = np.diag(np.asarray(noise.output_std, dtype=float) ** 2)
     V[m:, m:] = np.eye(r)
-    H = (Phi @ Gc + Gp) @ N
-    Q = process_discretised(M, noise.process, dt) + H @ V @ H.T
-    if not np.any(Q):
-        zero = np.zeros(n)
-        return Prediction(zero, np.asarray(noise.output_std, dtype=float).copy(),
-                          velocity_index, True)
-    try:
-        with np.errstate(all='ignore'):
-            Pz = _scaled_lyapunov(Phi, Q)
-    except (np.linalg.LinAlgError, ValueError):
-        inf = np.full(n, math.inf)
-        return Prediction(inf, np.full(m, math.inf), velocity_index, False)
+    K = Phi @ Gc + Gp
+    H = K @ N
+    Q = 0.5 * (Qd + Qd.T) + H @ V @ H.T
     GcN = Gc @ N
+    if not np.any(Q):
+        Pz = np.zeros((n, n))
+    else:
+        Pz = _scaled_lyapunov(Phi, Q)
     Pe = Pz + GcN @ V @ GcN.T
     S = np.hstack([np.eye(m), np.zeros((m, r))])
-    Rr = system.C @ Pz @ system.C.T + (S - system.C @ GcN) @ V @ (S - system.C @ GcN).T
-    state = np.sqrt(np.maximum(np.diag(Pe), 0.0))
-    resid = np.sqrt(np.maximum(np.diag(Rr), 0.0))
+    D = S - system.C @ GcN
+    Rr = system.C @ Pz @ system.C.T + D @ V @ D.T
+    return _Pass(Xf, Phi, Gp, Gc, Y, F, N, V, K, H, Pz, GcN, Pe, Rr)
+
+
+def predict(system, G: np.ndarray, dt: float, noise: NoiseInputs,
+            velocity_index: int) -> Prediction:
+    """Return the predicted steady-state error and residual of the sampled observer."""
+    G = np.asarray(G, dtype=float)
+    n, m = system.n, system.m
+    try:
+        with np.errstate(all='ignore'):
+            f = _forward(system, G, dt, noise)
+    except (np.linalg.LinAlgError, ValueError):
+        f = None
+    if f is None:
+        return Prediction(np.full(n, math.inf), np.full(m, math.inf), velocity_index, False)
+    state = np.sqrt(np.maximum(np.diag(f.Pe), 0.0))
+    resid = np.sqrt(np.maximum(np.diag(f.Rr), 0.0))
     finite = bool(np.all(np.isfinite(state)) and np.all(np.isfinite(resid)))
     return Prediction(state, resid, velocity_index, finite)
+
+
+def variance_gradient(system, G: np.ndarray, dt: float, noise: NoiseInputs,
+                      index: int) -> Tuple[float, np.ndarray]:
+    """Return the predicted error variance of state ``index`` and its gradient in G.
+
+    Reverse mode through :func:`predict`'s computation (docs/tuning.md, "The gradient"):
+    one more discrete Lyapunov equation (the adjoint Lam = Phi^T Lam Phi + e e^T) and the
+    adjoint Frechet derivatives of the two matrix exponentials (FOH and Van Loan).
+    Returns (inf, zeros) where the prediction is not finite (Phi not stable).
+    """
+    G = np.asarray(G, dtype=float)
+    n, m = system.n, system.m
+    try:
+        with np.errstate(all='ignore'):
+            f = _forward(system, G, dt, noise)
+    except (np.linalg.LinAlgError, ValueError):
+        f = None
+    if f is None or not math.isfinite(f.Pe[index, index]):
+        return math.inf, np.zeros_like(G)
+    S = np.zeros((n, n))
+    S[index, index] = 1.0
+    Lam = solve_discrete_lyapunov(f.Phi.T, S)
+    bH = 2.0 * Lam @ f.H @ f.V
+    bGcN = 2.0 * S @ f.GcN @ f.V
+    bPhi = 2.0 * Lam @ f.Phi @ f.Pz + bH @ f.N.T @ f.Gc.T
+    bGc = f.Phi.T @ bH @ f.N.T + bGcN @ f.N.T
+    bGp = bH @ f.N.T
+    bN = f.K.T @ bH + f.Gc.T @ bGcN
+    bE = np.zeros((3 * n, 3 * n))
+    bE[:n, :n] = bPhi
+    bE[:n, n:2 * n] = bGp  # Gp = Gamma0 - Gamma2 / dt, Gc = Gamma2 / dt
+    bE[:n, 2 * n:] = (bGc - bGp) / dt
+    bM = dt * _frechet_adjoint(f.Xf, bE)[:n, :n]
+    if np.any(noise.process):  # Qd = F22^T F12 of Van Loan's exponential F
+        bF = np.zeros((2 * n, 2 * n))
+        bF[n:, n:] = f.F[:n, n:] @ Lam
+        bF[:n, n:] = f.F[n:, n:] @ Lam
+        bY = _frechet_adjoint(f.Y, bF)
+        bM += dt * (bY[n:, n:].T - bY[:n, :n])
+    grad = bN[:, :m] - bM @ system.C.T  # N = [G + dg/dy, ...], M = A - G C
+    return float(f.Pe[index, index]), grad
 
 
 def inputs_for(design, sensors, model_noise, estimate_load: Optional[bool] = None) -> NoiseInputs:
     """Return the :class:`NoiseInputs` of a design from the declared sensor and model noise.
 
-    Output noise: encoder quantisation q / sqrt(12) and current noise, mapped into the
-    model's coordinates (:class:`~dcmotor_observer.motors.NoiseMaps`). Process noise:
-    the model's own random walks, and, with a load state, the unmodelled torque as a
-    random walk of intensity model_noise.torque_rate [N*m/sqrt(s)] (divided by J: the
-    load state is an acceleration).
+    Output noise: encoder quantisation q / sqrt(12) with sensors.position_noise_std, and
+    current noise, mapped into the model's coordinates
+    (:class:`~dcmotor_observer.motors.NoiseMaps`). Process noise: the model's own random
+    walks; with a load state, the unmodelled torque as a random walk of intensity
+    model_noise.torque_rate [N*m/sqrt(s)] (divided by J: the load state is an
+    acceleration); a broadband unmodelled torque as white noise of intensity
+    model_noise.torque_noise [N*m*sqrt(s)] on the acceleration.
     """
     model = design.model
     system = design.system
@@ -167,4 +265,6 @@ def inputs_for(design, sensors, model_noise, estimate_load: Optional[bool] = Non
     load = design.estimate_load if estimate_load is None else estimate_load
     if load:
         Q[n - 1, n - 1] = (model_noise.torque_rate / model.params.J) ** 2
+    v = model.velocity_index  # a broadband torque: white noise on the acceleration
+    Q[v, v] += (model_noise.torque_noise / model.params.J) ** 2
     return NoiseInputs(out, jac, eff, Q)

@@ -42,13 +42,12 @@ from operator import mul
 from typing import Optional, Sequence, Tuple
 
 import numpy as np
-from scipy.linalg import expm
-from scipy.signal import lfilter
 
+from .linalg import expm, first_order_filter
 from .system import OutputInjectionSystem
 
 
-def _generator(M: np.ndarray) -> np.ndarray:
+def generator(M: np.ndarray) -> np.ndarray:
     """Return H = [[M, I, 0], [0, 0, I], [0, 0, 0]]: exp(H dt)'s first block row is FOH's."""
     n = M.shape[0]
     H = np.zeros((3 * n, 3 * n))
@@ -68,7 +67,7 @@ def foh_rows(M: np.ndarray, dts: np.ndarray) -> np.ndarray:
     M = np.asarray(M, dtype=float)
     n = M.shape[0]
     dts = np.atleast_1d(np.asarray(dts, dtype=float))
-    return expm(_generator(M)[None] * dts[:, None, None])[:, :n, :]
+    return expm(generator(M)[None] * dts[:, None, None])[:, :n, :]
 
 
 def split_rows(R: np.ndarray, dts: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -110,7 +109,7 @@ class _Discretisation:
     def __init__(self, M: np.ndarray, cache_size: int):
         self.M = M
         self.n = M.shape[0]
-        self.H = _generator(M)
+        self.H = generator(M)
         self.size = cache_size
         self.cache: OrderedDict = OrderedDict()
         h = np.linalg.norm(self.H, 2) * GRID_NS * 0.5e-9
@@ -235,11 +234,7 @@ def _loop(P: np.ndarray, H: np.ndarray, x: np.ndarray, out: np.ndarray) -> np.nd
 
 def _modal(w, V, Vinv, H: np.ndarray, x: np.ndarray, out: np.ndarray) -> np.ndarray:
     """One first-order filter per mode: z_k = w z_(k-1) + g_k, x = V z (z = V^-1 x)."""
-    G = H @ Vinv.T
-    z0 = Vinv @ x
-    Z = np.empty_like(G)
-    for m in range(len(w)):
-        Z[:, m], _ = lfilter([1.0], [1.0, -w[m]], G[:, m], zi=[w[m] * z0[m]])
+    Z = first_order_filter(w, H @ Vinv.T, Vinv @ x)
     X = Z @ V.T
     out[:] = X.real if np.iscomplexobj(X) else X
     return out[-1].copy()

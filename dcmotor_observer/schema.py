@@ -178,7 +178,13 @@ SPECS = [
     # what the sensors deliver (the simulator simulates it, the observer assumes it)
     _p('sensors.encoder_counts_per_rev', int, 4096, '', 'encoder resolution: quantum 2 pi / '
        'counts [rad] (0: an ideal position sensor)', low=0),
-    _nonneg('sensors.current_noise_std', 0.0, 'A', 'white noise on every measured current'),
+    _nonneg('sensors.current_noise_std', 0.0, 'A', 'noise on every measured current (std)'),
+    _p('sensors.current_noise_correlation', float, 0.0, '', 'simulator: lag-1 correlation of '
+       'the current noise (a moving average of two white samples; real drives show -0.1 to '
+       '-0.2)', low=-0.45, high=0.45),
+    _nonneg('sensors.position_noise_std', 0.0, 'rad', 'white noise on the position beyond '
+            "the encoder's quantisation (interpolation error; a stamp that jitters at "
+            'speed); the simulator adds it before quantising, the observer weighs it'),
     _pos('sensors.typical_current', 1.0, 'A', 'a typical armature current magnitude: '
          'linearises the noise of ln|i| (series), it/iw (field) and of the torque '
          '(current_filtered); 1 % of the torque at it is the default disturbance'),
@@ -197,6 +203,9 @@ SPECS = [
             'friction error) as a random walk of this intensity; a load state tracks it'),
     _nonneg('model_noise.current_rate', 0.0, 'A/sqrt(s)', 'current_filtered: the drive '
             'current as a random walk of this intensity'),
+    _nonneg('model_noise.torque_noise', 0.0, 'N*m*sqrt(s)', 'a broadband unmodelled torque '
+            '(what real drives show beyond friction and load) as white noise of this '
+            'intensity'),
     # limits on samples (see estimator.Limits)
     _pos('limits.max_abs_position', 1.0e6, 'rad', 'larger positions are skipped'),
     _pos('limits.max_abs_current', 1.0e4, 'A', 'larger currents are skipped'),
@@ -208,6 +217,11 @@ SPECS = [
     _pos('limits.backward_reset', 1.0, 's', 'a stamp this far back resets (a looping bag); a '
          'smaller step back is skipped'),
     _pos('limits.stale_timeout', 0.5, 's', 'a held input older than this is not used'),
+    _p('limits.clock', str, 'stamps', '', 'stamps: the observer steps exactly between the '
+       'stamps of the samples; regular: the drive samples on a steady clock of '
+       'observer.sample_period and its stamps jitter (a driver that stamps when it reads): '
+       'each step is the whole number of periods nearest to the step of the stamps, at least '
+       'one (identify chooses from the data)', choices=('stamps', 'regular')),
     _nonneg('limits.current_outlier_threshold', 0.0, '', 'a current further than this many '
             'sensors.current_noise_std from the median of its last 7 values is an outlier: '
             'the median is used instead, counted as events.current_outlier (0: off)'),
@@ -246,6 +260,11 @@ SPECS = [
     _p('simulator.wait_for_truth_subscriber', bool, False, '', 'also wait until true_state '
        'has a subscriber (the demo sets it, so that its comparison misses no sample)'),
     _p('simulator.seed', int, 0, '', 'noise seed', low=0),
+    _nonneg('simulator.disturbance_std', 0.0, 'N*m', 'RMS of a broadband torque the '
+            "observer's model does not have (real drives: about 10 % of the Coulomb "
+            'friction)'),
+    _pos('simulator.disturbance_bandwidth', 100.0, 'Hz', 'corner frequency of that torque '
+         '(first-order spectrum)'),
     _p('simulator.initial_position', float, 0.0, 'rad', 'initial rotor angle'),
     _p('simulator.initial_velocity', float, 0.0, 'rad/s', 'initial velocity'),
     _p('simulator.initial_armature_current', float, 0.0, 'A', 'initial armature current'),
@@ -290,7 +309,8 @@ PER_JOINT_PREFIXES = ('motor.', 'observer.', 'sensors.', 'model_noise.', 'limits
                       'simulator.initial_')
 PER_JOINT_NAMES = ('io.current_source', 'io.effort_scale', 'simulator.drive',
                    'simulator.current_loop_time_constant', 'simulator.velocity_loop_bandwidth',
-                   'simulator.max_current', 'simulator.seed')
+                   'simulator.max_current', 'simulator.seed', 'simulator.disturbance_std',
+                   'simulator.disturbance_bandwidth')
 
 
 def per_joint(name: str) -> bool:
@@ -361,6 +381,11 @@ PARAMETER_OF: Dict[str, str] = {
     'SensorModel.outlier_probability': 'sensors.current_outlier_probability',
     'SensorModel.outlier_std': 'sensors.current_outlier_std',
     'SensorModel.seed': 'simulator.seed',
+    'SensorModel.position_noise_std': 'sensors.position_noise_std',
+    'SensorModel.current_noise_correlation': 'sensors.current_noise_correlation',
+    'ModelNoise.torque_noise': 'model_noise.torque_noise',
+    'Disturbance.std': 'simulator.disturbance_std',
+    'Disturbance.bandwidth': 'simulator.disturbance_bandwidth',
     'ModelNoise.torque_rate': 'model_noise.torque_rate',
     'ModelNoise.current_rate': 'model_noise.current_rate',
     'Monitor.window': 'monitor.window',

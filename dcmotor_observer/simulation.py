@@ -39,7 +39,6 @@ import math
 from typing import Dict, Optional
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from .design import ObserverDesign
 from .errors import FieldError
@@ -55,7 +54,11 @@ MAX_SAMPLES = 50_000_000  # a simulation longer than this is refused (memory)
 class SensorModel:
     """What the drive measures: encoder counts per revolution (0: ideal) and current noise.
 
-    current_noise_std [A]: white noise on every current; outlier_probability, outlier_std
+    current_noise_std [A]: noise on every current, with a lag-1 correlation
+    current_noise_correlation (a moving average of two white samples: a drive's current
+    sampling often gives a negative one); position_noise_std [rad]: white noise on the
+    position before the encoder quantises it (interpolation errors, a stamp that jitters
+    at speed); outlier_probability, outlier_std
     [A]: a sample's current gets an extra N(0, outlier_std) with that probability;
     typical_current, typical_field_current [A], typical_armature_voltage [V] (0: the
     standstill voltage Rt x typical_current): the operating point for noise
@@ -70,13 +73,20 @@ class SensorModel:
     outlier_std: float = 0.0
     typical_field_current: float = 1.0
     typical_armature_voltage: float = 0.0
+    position_noise_std: float = 0.0
+    current_noise_correlation: float = 0.0
 
     def __post_init__(self):
         """Check the values."""
         n = self.encoder_counts_per_rev
         if isinstance(n, bool) or not isinstance(n, int) or n < 0:
             raise FieldError('SensorModel.encoder_counts_per_rev', n, 'must be an integer >= 0')
-        for name in ('current_noise_std', 'outlier_std'):
+        rho = self.current_noise_correlation
+        if not (isinstance(rho, (int, float)) and -0.5 < rho < 0.5):
+            raise FieldError('SensorModel.current_noise_correlation', rho,
+                             'must be in (-0.5, 0.5): the lag-1 correlation of a moving '
+                             'average of two white samples')
+        for name in ('current_noise_std', 'outlier_std', 'position_noise_std'):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise FieldError(f'SensorModel.{name}', v, 'must be a finite number >= 0')
@@ -96,18 +106,52 @@ class SensorModel:
         return 0.0 if self.encoder_counts_per_rev == 0 else \
             2 * math.pi / self.encoder_counts_per_rev
 
-    def measure(self, true: Dict[str, np.ndarray], rng: np.random.Generator
-                ) -> Dict[str, np.ndarray]:
-        """Return measured signals: the position quantised, currents with noise and outliers."""
+    @property
+    def moving_average(self) -> float:
+        """Return b of the current noise e_k + b e_(k-1) whose lag-1 correlation is rho.
+
+        rho = b / (1 + b^2), so b = (1 - sqrt(1 - 4 rho^2)) / (2 rho), |b| < 1.
+        """
+        rho = self.current_noise_correlation
+        return 0.0 if rho == 0 else (1.0 - math.sqrt(1.0 - 4.0 * rho * rho)) / (2.0 * rho)
+
+    def _current_noise(self, name: str, shape, rng: np.random.Generator,
+                       memory: Optional[dict]) -> np.ndarray:
+        """Return the current noise: std current_noise_std, lag-1 correlation as configured.
+
+        ``memory`` carries the last white sample of each signal from call to call (a
+        simulator that measures one sample at a time); None: this call's samples only.
+        """
+        e = rng.normal(0.0, 1.0, size=shape)
+        b = self.moving_average
+        if b:
+            flat = np.atleast_1d(e)
+            last = (memory or {}).get(name, 0.0)
+            prev = np.concatenate([[last], flat[:-1]])
+            if memory is not None:
+                memory[name] = float(flat[-1])
+            e = ((flat + b * prev) / math.sqrt(1.0 + b * b)).reshape(np.shape(e))
+        return self.current_noise_std * e
+
+    def measure(self, true: Dict[str, np.ndarray], rng: np.random.Generator,
+                memory: Optional[dict] = None) -> Dict[str, np.ndarray]:
+        """Return measured signals: the position (noise, quantised), currents (noise, outliers).
+
+        ``memory``: a dict kept by a caller that measures one sample at a time, so that
+        coloured current noise continues from the last call.
+        """
         out = {}
         q = self.quantum()
         for name, v in true.items():
             v = np.asarray(v, dtype=float)
-            if name == 'position' and q > 0:
-                v = np.floor(v / q) * q
+            if name == 'position':
+                if self.position_noise_std > 0:
+                    v = v + rng.normal(0.0, self.position_noise_std, size=v.shape)
+                if q > 0:
+                    v = np.floor(v / q) * q
             elif name.endswith('current'):
                 if self.current_noise_std > 0:
-                    v = v + rng.normal(0.0, self.current_noise_std, size=v.shape)
+                    v = v + self._current_noise(name, v.shape, rng, memory)
                 if self.outlier_probability > 0 and self.outlier_std > 0:
                     hit = rng.random(size=v.shape) < self.outlier_probability
                     v = v + np.where(hit, rng.normal(0.0, self.outlier_std, size=v.shape), 0.0)
@@ -119,19 +163,50 @@ class SensorModel:
 class ModelNoise:
     """What the observer does not measure, as random walks (for auto tuning, prediction).
 
-    torque_rate [N*m/sqrt(s)]: the unmodelled torque; current_rate [A/sqrt(s)]: the drive
-    current (current_filtered).
+    torque_rate [N*m/sqrt(s)]: the unmodelled torque as a random walk (a load state follows
+    it); current_rate [A/sqrt(s)]: the drive current (current_filtered); torque_noise
+    [N*m*sqrt(s)]: a broadband unmodelled torque, as white noise.
     """
 
     torque_rate: float = 0.0
     current_rate: float = 0.0
+    torque_noise: float = 0.0
 
     def __post_init__(self):
         """Check the values."""
-        for name in ('torque_rate', 'current_rate'):
+        for name in ('torque_rate', 'current_rate', 'torque_noise'):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise FieldError(f'ModelNoise.{name}', v, 'must be a finite number >= 0')
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A broadband torque the observer's model does not have (what real drives show).
+
+    std [N*m]: its RMS; bandwidth [Hz]: the corner of its first-order spectrum (an
+    Ornstein-Uhlenbeck process, d' = -2 pi f d + noise). 0: none. Real servo drives show
+    about 10 % of their Coulomb friction, broadband, not periodic in position.
+    """
+
+    std: float = 0.0
+    bandwidth: float = 100.0
+
+    def __post_init__(self):
+        """Check the values."""
+        for name, low in (('std', 0.0), ('bandwidth', None)):
+            v = getattr(self, name)
+            ok = isinstance(v, (int, float)) and math.isfinite(v) and \
+                (v >= 0 if low is not None else v > 0)
+            if not ok:
+                raise FieldError(f'Disturbance.{name}', v,
+                                 'must be a finite number ' + ('>= 0' if low is not None
+                                                               else '> 0'))
+
+    def step(self, d: float, h: float, rng: np.random.Generator) -> float:
+        """Return the torque h [s] after d: the exact step of the process."""
+        a = math.exp(-2.0 * math.pi * self.bandwidth * h)
+        return a * d + self.std * math.sqrt(max(1.0 - a * a, 0.0)) * float(rng.normal())
 
 
 @dataclass(frozen=True)
@@ -170,8 +245,13 @@ class PlantSimulator:
 
     def __init__(self, plant: Plant, x0, inputs: Dict[str, Profile], load: Profile,
                  t0: float = 0.0, drive: Drive = Drive(), rtol: float = 1e-9,
-                 atol: float = 1e-12):
-        """Start the plant at state x0 at time t0 [s]."""
+                 atol: float = 1e-12, disturbance: Disturbance = Disturbance(),
+                 seed=0):
+        """Start the plant at state x0 at time t0 [s].
+
+        ``disturbance``: a broadband torque added to the load, drawn from a generator of
+        its own (``seed``: an int or a sequence, as numpy takes it).
+        """
         if drive.mode != 'voltage' and plant.params.kind != 'armature':
             raise FieldError('Drive.mode', drive.mode,
                              "needs motor.type armature (a series motor's torque does not "
@@ -197,6 +277,12 @@ class PlantSimulator:
         self.current_reference = 0.0  # current and velocity drives
         self._integral = 0.0  # the velocity loop's integrator [A]
         self._last_measured: Optional[float] = None
+        self.disturbance = disturbance
+        self.torque_noise = 0.0  # the disturbance's present value [N*m]
+        self._rng = np.random.default_rng(
+            [*np.atleast_1d(seed).tolist(), 7919]) if disturbance.std > 0 else None
+        if self._rng is not None:
+            self.torque_noise = disturbance.std * float(self._rng.normal())
 
     def set_plant(self, plant: Plant) -> None:
         """Change the motor's parameters mid-run (same kind), keeping the state."""
@@ -206,8 +292,9 @@ class PlantSimulator:
 
     @property
     def smooth(self) -> bool:
-        """Return whether LSODA integrates it (voltage drive, no Coulomb friction)."""
-        return self.drive.mode == 'voltage' and not self.plant.params.has_coulomb_friction
+        """Return whether LSODA integrates it (voltage drive, no friction, no disturbance)."""
+        return self.drive.mode == 'voltage' and not self.plant.params.has_coulomb_friction \
+            and self._rng is None
 
     def command(self, name: str, value: float) -> None:
         """Hold input ``name`` at ``value`` from now on (instead of its profile)."""
@@ -291,13 +378,17 @@ class PlantSimulator:
         rho = float(np.max(np.abs(np.linalg.eigvals(Jac))))
         p = self.plant.params
         friction = p.has_coulomb_friction
+        fine = friction or self._rng is not None  # a stop, a breakaway, a torque that moves
         n = max(1, int(math.ceil(h_total * rho / 0.25)),
-                int(math.ceil(h_total / max_substep)) if friction else 1)
+                int(math.ceil(h_total / max_substep)) if fine else 1)
         h = h_total / n
         iw = self.plant.velocity_index
         for k in range(n):
             tk = t + k * h
             MZ = float(self.load(tk))
+            if self._rng is not None:  # held over the substep, then stepped exactly
+                MZ += self.torque_noise
+                self.torque_noise = self.disturbance.step(self.torque_noise, h, self._rng)
             if friction:
                 if self.stuck:
                     x0 = x.copy()
@@ -332,6 +423,7 @@ class PlantSimulator:
 
     def advance(self, times) -> np.ndarray:
         """Integrate a smooth plant to each of the increasing times with LSODA."""
+        from scipy.integrate import solve_ivp  # here only: its import takes 0.3-0.5 s
         times = np.atleast_1d(np.asarray(times, dtype=float))
         out = np.empty((len(times), len(self.x)))
         rhs = self.plant.rhs
@@ -416,7 +508,7 @@ class Scenario:
     """Everything a simulated run needs besides the observer: plant, drive, load, sensors.
 
     x0: the plant's initial state; inputs: the voltage profiles by input name (voltage
-    drive); load: the load torque profile [N*m].
+    drive); load: the load torque profile [N*m]; disturbance: a broadband torque on top.
     """
 
     plant: Plant
@@ -425,6 +517,7 @@ class Scenario:
     load: Profile = field(default_factory=Profile)
     sensors: SensorModel = field(default_factory=SensorModel)
     drive: Drive = field(default_factory=Drive)
+    disturbance: Disturbance = field(default_factory=Disturbance)
 
 
 def sample_times(duration: float, dt: float) -> np.ndarray:
@@ -453,8 +546,10 @@ def run_plant(scenario: Scenario, duration: float, dt: float, seed=None) -> Plan
     """
     t = sample_times(duration, dt)
     sc = scenario
-    sim = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, t0=0.0, drive=sc.drive)
-    rng = np.random.default_rng(sc.sensors.seed if seed is None else seed)
+    seed = sc.sensors.seed if seed is None else seed
+    sim = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, t0=0.0, drive=sc.drive,
+                         disturbance=sc.disturbance, seed=seed)
+    rng = np.random.default_rng(seed)
     names = [n for n in ('position', 'armature_current', 'field_current')
              if n in sc.plant.state_names]
     if sim.smooth:
@@ -467,10 +562,14 @@ def run_plant(scenario: Scenario, duration: float, dt: float, seed=None) -> Plan
         X = np.empty((len(t), len(sim.x)))
         meas = {n: np.empty(len(t)) for n in names}
         U = np.empty((len(t), 1)) if sc.drive.mode != 'voltage' else None
+        disturbance = np.empty(len(t))
+        memory: dict = {}
         for k, tk in enumerate(t):
             x = sim.step(tk) if k else sim.x.copy()
             X[k] = x
-            m = sc.sensors.measure({n: x[sc.plant.state_names.index(n)] for n in names}, rng)
+            disturbance[k] = sim.torque_noise
+            m = sc.sensors.measure({n: x[sc.plant.state_names.index(n)] for n in names}, rng,
+                                   memory)
             for n in names:
                 meas[n][k] = m[n]
             sim.control(tk, float(m['position']), dt)
@@ -485,6 +584,8 @@ def run_plant(scenario: Scenario, duration: float, dt: float, seed=None) -> Plan
         measured = meas
         if sc.drive.mode == 'voltage':
             measured.update({n: true[n] for n in sc.plant.input_names})
+        if sc.disturbance.std > 0:
+            true['disturbance_torque'] = disturbance
     true['load_torque'] = np.asarray(sc.load(t), dtype=float) * np.ones(len(t))
     return PlantRun(t, X, U, true, measured)
 

@@ -50,16 +50,16 @@ scipy's differential evolution with a fixed seed (deterministic).
 from dataclasses import replace
 import math
 from typing import List, Optional, Tuple
-import warnings
 
 import numpy as np
-from scipy.linalg import solve_continuous_are
-from scipy.optimize import differential_evolution, minimize
 
+from .contraction import balancing_weights, log_norm, lyapunov_metric, peak_bound_of, \
+    transformed
 from .design import ObserverDesign
 from .errors import FieldError
+from .linalg import solve_continuous_are
 from .motors import field_closed_form, ObserverModel
-from .noise import NoiseInputs, predict
+from .noise import NoiseInputs, variance_gradient
 
 
 def paper_design(model: ObserverModel, **kwargs) -> ObserverDesign:
@@ -86,14 +86,22 @@ def default_bandwidth(dt: float) -> float:
 # ------------------------------------------------------------------------- auto
 
 
-def _kalman_bucy(A: np.ndarray, C: np.ndarray, noise: NoiseInputs, dt: float,
-                 shift: float) -> np.ndarray:
-    """Return the Kalman-Bucy gain of x' = A x + w, y = C x + v with stability degree shift.
+def kalman_bucy_gain(system, noise: NoiseInputs, dt: float, shift: float
+                     ) -> Tuple[np.ndarray, np.ndarray]:
+    """Return (G, P): the Kalman-Bucy gain of the error dynamics, stability degree ``shift``.
 
-    Discrete noise of variance s^2 per sample is white noise of intensity s^2 dt; the
-    current noise of inputs is process noise. Solved in units that balance the noise
-    (Riccati equations of badly scaled models fail otherwise).
+    The error of the observer (2) obeys e' = (A - GC) e + w - (G + D) v, D = dg/dy: the
+    output noise v also reaches it through the injection. With K = G + D that is the
+    Kalman-Bucy problem of A + D C, whose optimal gain is K = P C^T R^-1, P the Riccati
+    solution of A + D C + shift I (every eigenvalue of A - GC then lies left of
+    -shift). Discrete noise of variance s^2 per sample is white noise of intensity s^2
+    dt; the noise of inputs is process noise. Solved in units that balance the noise
+    (Riccati equations of badly scaled models fail otherwise). P also certifies the
+    result: (A - GC) P + P (A - GC)^T <= -2 shift P (docs/tuning.md).
     """
+    D = noise.output_jacobian
+    A = system.A + D @ system.C
+    C = system.C
     n = A.shape[0]
     R = np.diag(np.maximum(np.asarray(noise.output_std, dtype=float) ** 2 * dt, 1e-300))
     E = noise.input_effect
@@ -104,78 +112,121 @@ def _kalman_bucy(A: np.ndarray, C: np.ndarray, noise: NoiseInputs, dt: float,
         if np.any(c):  # measured states: their noise level
             d[i] = max(d[i], float(np.sqrt(np.max(np.diag(R)[c != 0]) / dt)))
     scale = np.where(d > 0, d, max(float(np.max(d)) if np.any(d) else 1.0, 1e-300))
-    Dm = np.diag(1.0 / scale)
-    As = Dm @ A @ np.diag(scale) + shift * np.eye(n)
-    Cs = C @ np.diag(scale)
+    Dm, Di = np.diag(1.0 / scale), np.diag(scale)
+    As = Dm @ A @ Di + shift * np.eye(n)
+    Cs = C @ Di
     Qs = Dm @ Q @ Dm + 1e-12 * np.eye(n)
-    with warnings.catch_warnings():
-        warnings.simplefilter('ignore')
-        P = solve_continuous_are(As.T, Cs.T, Qs, R)
-    Gs = P @ Cs.T @ np.linalg.inv(R)
-    return np.diag(scale) @ Gs
+    with np.errstate(all='ignore'):
+        Ps = solve_continuous_are(As.T, Cs.T, Qs, R)
+    K = Di @ Ps @ Cs.T @ np.linalg.inv(R)
+    return K - D, Di @ Ps @ Di
 
 
-def _abscissa(M: np.ndarray) -> float:
-    return float(np.max(np.linalg.eigvals(M).real))
+class _Region:
+    """Where auto searches: the eigenvalues, and the certificate, of candidate gains.
 
-
-def _refine(design: ObserverDesign, G0: np.ndarray, dt: float, noise: NoiseInputs,
-            min_rate: float, maxiter: int) -> np.ndarray:
-    """Minimise the predicted velocity variance near G0 under the certificate.
-
-    Candidates must keep every eigenvalue of A - GC between -pi/dt (Nyquist) and
-    -min_rate (cheap); a candidate that would be the best so far must also be certified
-    at rate >= min_rate (checked then, lazily, as it is expensive). Returns the best
-    certified gain found (G0 when G0 is the best).
+    ``inside(G)``: every eigenvalue of A - GC left of -min_rate and within pi/dt (cheap);
+    ``certified(G)``: A - GC contracts at min_rate or faster in the design's norm (lyapunov:
+    a P-norm within the peak bound). The metric that certified the last candidate is tried
+    first (one symmetric eigenvalue problem); only when it fails is a new one searched.
     """
-    system = design.system
-    velocity = design.model.velocity_index
+
+    def __init__(self, design: ObserverDesign, min_rate: float, dt: float):
+        self.design, self.min_rate, self.nyquist = design, min_rate, math.pi / dt
+        self.metric: Optional[np.ndarray] = None
+        self.searches = 0  # metric searches (the warm metric did not do)
+
+    def inside(self, G: np.ndarray) -> bool:
+        eig = np.linalg.eigvals(self.design.system.error_matrix(G))
+        return bool(np.max(eig.real) < -self.min_rate and np.max(np.abs(eig)) <= self.nyquist)
+
+    def certified(self, G: np.ndarray) -> bool:
+        d = self.design
+        M = d.system.error_matrix(G)
+        if d.norm != 'lyapunov':
+            return replace(d, gain_matrix=G, gains=()).rate() >= self.min_rate
+        w = d.weights_for_system()
+        w = balancing_weights(M) if w is None else w
+        T = self.metric
+        if T is not None and peak_bound_of(T, w) <= d.max_peak and \
+                -log_norm(transformed(M, T)) >= self.min_rate:
+            return True
+        self.searches += 1
+        T = lyapunov_metric(M, max_peak=d.max_peak, weights=d.weights_for_system(),
+                            candidates=16, hints=() if T is None else (T,),
+                            rate=self.min_rate)
+        if T is None:
+            return False
+        self.metric = T
+        return True
+
+
+def _refine(system, G0: np.ndarray, dt: float, noise: NoiseInputs, velocity: int,
+            region: _Region, iterations: int) -> np.ndarray:
+    """Minimise the predicted velocity variance from a certified G0 (BFGS, exact gradient).
+
+    Every entry of G moves on its own scale (the magnitude of its row and column in G0);
+    the objective is the log of the variance (:func:`dcmotor_observer.noise.
+    variance_gradient`); a step that leaves the region or does not decrease the objective
+    enough (Armijo) is halved, so every iterate is certified. A line search refused three
+    times by the certificate ends the search: the optimum is then on the edge of the
+    certified region, and creeping along it costs a metric search per step for little
+    (measured on the shipped field motor: 0.06 % of the predicted error for 2 x the time).
+    Deterministic.
+    """
     n, m = G0.shape
-    # every entry moves on its own scale: the magnitude of its row and column in G0
-    scale = np.maximum(np.abs(G0), 1e-6 * np.max(np.abs(G0), axis=1, keepdims=True) +
-                       1e-12)
-    nyquist = math.pi / dt
-    best = {'value': math.inf, 'G': G0}
+    scale = np.maximum(np.abs(G0), 1e-6 * np.max(np.abs(G0), axis=1, keepdims=True) + 1e-12)
 
-    def gain(p):
-        return G0 + scale * p.reshape(n, m)
+    def f(p):
+        G = G0 + scale * p.reshape(n, m)
+        if not region.inside(G):
+            return math.inf, None
+        v, g = variance_gradient(system, G, dt, noise, velocity)
+        if not (math.isfinite(v) and v > 0):
+            return math.inf, None
+        return math.log(v), (scale * g).ravel() / v
 
-    def objective(p):
-        G = gain(p)
-        eig = np.linalg.eigvals(system.error_matrix(G))
-        if np.max(eig.real) > -min_rate or np.max(np.abs(eig)) > nyquist:
-            return 1e300
-        pred = predict(system, G, dt, noise, velocity)
-        v = pred.state_std[velocity] ** 2 if pred.finite else math.inf
-        if not np.isfinite(v):
-            return 1e300
-        if v < best['value']:
-            if replace(design, gain_matrix=G, gains=()).rate() < min_rate:
-                return 1e299  # not certified: as bad as leaving the region
-            best['value'], best['G'] = v, G
-        return v
-
-    start = objective(np.zeros(n * m))
-    if not start < 1e299:
+    k = n * m
+    p = np.zeros(k)
+    fp, g = f(p)
+    if g is None:
         return G0
-    with np.errstate(all='ignore'), warnings.catch_warnings():
-        warnings.simplefilter('ignore')
-        minimize(objective, np.zeros(n * m), method='Nelder-Mead',
-                 options={'maxiter': maxiter, 'maxfev': maxiter, 'xatol': 1e-4,
-                          'fatol': 1e-9 * start, 'initial_simplex': _simplex(n * m)})
-    return best['G']
-
-
-def _simplex(k: int) -> np.ndarray:
-    """Return a deterministic start simplex: each gain scaled by 0.7 in turn."""
-    S = np.zeros((k + 1, k))
-    for i in range(k):
-        S[i + 1, i] = -0.3
-    return S
+    Hinv = np.eye(k)
+    for _ in range(iterations):
+        step = -Hinv @ g
+        slope = float(g @ step)
+        if slope >= 0:  # not a descent direction: restart from the gradient
+            Hinv = np.eye(k)
+            step, slope = -g, -float(g @ g)
+        t, accepted, refused = 1.0, None, 0
+        while t > 1e-10 and refused < 3:
+            q = p + t * step
+            fq, gq = f(q)
+            if gq is not None and fq <= fp + 1e-4 * t * slope:
+                if region.certified(G0 + scale * q.reshape(n, m)):
+                    accepted = (q, fq, gq)
+                    break
+                refused += 1  # at the edge of the certified region: stop there
+            t *= 0.5
+        if accepted is None:
+            break
+        q, fq, gq = accepted
+        sv, yv = q - p, gq - g
+        sy = float(sv @ yv)
+        if sy > 1e-12 * float(np.linalg.norm(sv) * np.linalg.norm(yv)):
+            rho = 1.0 / sy
+            Ik = np.eye(k)
+            Hinv = (Ik - rho * np.outer(sv, yv)) @ Hinv @ (Ik - rho * np.outer(yv, sv)) + \
+                rho * np.outer(sv, sv)
+        done = fp - fq < 1e-4  # the variance fell by less than 0.01 %: near enough
+        p, fp, g = q, fq, gq
+        if done:
+            break
+    return G0 + scale * p.reshape(n, m)
 
 
 def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: float,
-               maxiter: int) -> np.ndarray:
+               maxiter: int) -> Tuple[np.ndarray, Optional[np.ndarray]]:
     system = design.system
     shift = float(min_rate)
     nyquist = math.pi / dt
@@ -191,21 +242,21 @@ def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: 
                          f'measured, so (A - GC)_vv = -Bv/J = {-cap:.4g} 1/s for every G and '
                          f'the rate is at most {cap:.4g} 1/s; use certificate_norm: lyapunov '
                          'or a lower observer.min_rate')
+    region = _Region(design, min_rate, dt)
     last = None
     for attempt in range(8):
         try:
-            G0 = _kalman_bucy(system.A, system.C, noise, dt, shift)
+            G0, _ = kalman_bucy_gain(system, noise, dt, shift)
         except (np.linalg.LinAlgError, ValueError) as e:
             if attempt:
                 break  # the degree of stability asked is past what the Riccati solver takes
             raise FieldError('ObserverDesign.tuning', 'auto',
                              f'found no Kalman-Bucy gain for this model and noise ({e})') from e
-        G = _refine(design, G0, dt, noise, min_rate, maxiter)
-        trial = replace(design, gain_matrix=G, gains=())
-        rate = trial.rate(candidates=48)
-        if rate >= min_rate:
-            return G
-        last = rate
+        if np.all(np.isfinite(G0)) and region.inside(G0) and region.certified(G0):
+            G = _refine(system, G0, dt, noise, v, region, maxiter)
+            return G, region.metric
+        if np.all(np.isfinite(G0)):
+            last = replace(design, gain_matrix=G0, gains=()).rate(candidates=48)
         shift = 2.0 * shift + 1.0
     raise FieldError('ObserverDesign.min_rate', min_rate,
                      f'cannot be certified: the best certified rate found was {last:.4g} 1/s '
@@ -224,7 +275,7 @@ def _hashable(noise: NoiseInputs) -> tuple:
 
 
 def auto_tune(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: float = 1.0,
-              maxiter: int = 1500) -> ObserverDesign:
+              maxiter: int = 200) -> ObserverDesign:
     """Return ``design`` with the full gain matrix the module docstring describes.
 
     The result is cached per design and noise (the search takes about a second).
@@ -244,7 +295,9 @@ def auto_tune(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: f
         if len(_CACHE) >= 32:
             _CACHE.pop(next(iter(_CACHE)))
         _CACHE[key] = _auto_gain(base, noise, dt, min_rate, maxiter)
-    return replace(base, gain_matrix=np.array(_CACHE[key]), gains=())
+    G, T = _CACHE[key]
+    return replace(base, gain_matrix=np.array(G), gains=(),
+                   metric=None if T is None else np.array(T))
 
 
 # ------------------------------------------------------------------------- max_rate
@@ -315,6 +368,7 @@ def max_rate_tune(design: ObserverDesign, dt: float, max_bandwidth: Optional[flo
 
     start = np.array(list(design.model.paper_gains) + [0.0] * len(extra))
     start = np.clip(start, [b[0] for b in bounds], [b[1] for b in bounds])
+    from scipy.optimize import differential_evolution  # the only use of scipy here
     res = differential_evolution(objective, bounds, seed=seed, maxiter=maxiter, tol=1e-8,
                                  polish=False, x0=start, init='sobol')
     best = np.array(res.x)

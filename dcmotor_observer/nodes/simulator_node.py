@@ -73,15 +73,18 @@ class SimJoint:
     def __init__(self, node: Node, joint: str, cfg: Config, index: int, multi: bool):
         """Build the plant at its initial state and the joint's own publishers."""
         self.joint, self.cfg, self.sensors = joint, cfg, cfg.sensors
+        seed = cfg['simulator.seed']
+        # joints that share a seed still get noise of their own
+        seed = [seed, index] if multi else seed
         try:
             sc = cfg.scenario()
-            self.sim = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, drive=sc.drive)
+            self.sim = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, drive=sc.drive,
+                                      disturbance=sc.disturbance, seed=seed)
         except ValueError as e:
             where = f'joint {joint}: ' if multi else ''
             raise StartupError(f'bad parameters: {where}{e}') from e
-        seed = cfg['simulator.seed']
-        # joints that share a seed still get noise of their own
-        self.rng = np.random.default_rng([seed, index] if multi else seed)
+        self.rng = np.random.default_rng(seed)
+        self.memory: dict = {}  # the sensors' state: coloured current noise
         self.effort = cfg['io.current_source'] == 'effort'
         self.effort_scale = cfg['io.effort_scale']
         self.drive = sc.drive.mode
@@ -113,7 +116,8 @@ class SimJoint:
         x = self.sim.step(t) if k else self.sim.x.copy()
         names = self.sim.plant.state_names
         true = {n: float(x[names.index(n)]) for n in ['position'] + self.currents}
-        meas = {n: float(v) for n, v in self.sensors.measure(true, self.rng).items()}
+        meas = {n: float(v) for n, v in self.sensors.measure(true, self.rng,
+                                                             self.memory).items()}
         self.sim.control(t, meas['position'], dt)
         return meas, true, x, float(self.sim.load(t))
 
