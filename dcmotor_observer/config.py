@@ -37,7 +37,7 @@ from .errors import FieldError
 from .estimator import Limits, MonitorSettings
 from .joints import is_multi, joint_values, joints_of
 from .motors import make_observer_model, make_plant, MotorParameters
-from .noise import inputs_for, predict, Prediction
+from .noise import inputs_for, predict, Prediction, shares
 from .profiles import Profile
 from .schema import PARAMETER_OF, SCHEMA
 from .simulation import Disturbance, Drive, ModelNoise, Scenario, SensorModel
@@ -134,7 +134,7 @@ def design_from(values: Dict[str, Any], motor: MotorParameters, sensors: SensorM
 
 
 def monitor_from(values: Dict[str, Any], design: ObserverDesign,
-                 prediction: Prediction) -> MonitorSettings:
+                 prediction: Prediction, source_shares=None) -> MonitorSettings:
     """Return the residual monitor's settings for a design and its noise prediction.
 
     The settle time after a new estimate is 5 time constants of the slowest eigenvalue,
@@ -159,7 +159,10 @@ def monitor_from(values: Dict[str, Any], design: ObserverDesign,
                            output_names=s.output_names, window=window,
                            ratio=values['monitor.residual_ratio'],
                            min_duration=values['monitor.min_duration'], sample_period=dt,
-                           settle=settle, torque_per_residual=per)
+                           settle=settle, torque_per_residual=per,
+                           consistency_window=values['monitor.consistency_window'],
+                           consistency_ratio=values['monitor.consistency_ratio'],
+                           velocity_std=prediction.velocity_std, shares=source_shares)
 
 
 @dataclass(frozen=True)
@@ -231,9 +234,12 @@ def build(params: Dict[str, Any], observer: bool = True, strict: bool = True) ->
     if not observer:
         return Config(values, motor, sensors, noise, limits, warnings=tuple(warnings))
     design = design_from(values, motor, sensors, noise, warnings)
-    prediction = predict(design.system, design.G, values['observer.sample_period'],
-                         inputs_for(design, sensors, noise), design.model.velocity_index)
-    monitor = monitor_from(values, design, prediction)
+    noise_in = inputs_for(design, sensors, noise)
+    dt = values['observer.sample_period']
+    prediction = predict(design.system, design.G, dt, noise_in, design.model.velocity_index)
+    monitor = monitor_from(values, design, prediction,
+                           shares(design.system, design.G, dt, noise_in,
+                                  design.model.velocity_index))
     return Config(values, motor, sensors, noise, limits, design, prediction, monitor,
                   tuple(warnings))
 

@@ -418,6 +418,11 @@ class MonitorSettings:
     judged this long after a new estimate starts (the initial error decays first);
     torque_per_residual [N*m/rad]: the constant unmodelled torque that leaves a mean
     position residual of 1 rad (0: unknown, e.g. with a load state).
+    consistency_window [s], consistency_ratio: the slow check of the noise model itself: a
+    ratio over the whole run, or over a window of this length, above consistency_ratio
+    says the noise model is too optimistic (the predicted errors too low); velocity_std
+    [rad/s]: the predicted velocity error; shares (:class:`dcmotor_observer.noise.
+    Shares`): what each noise source adds to it and to the residuals, to say by how much.
     """
 
     residual_std: Tuple[float, ...]
@@ -428,6 +433,10 @@ class MonitorSettings:
     sample_period: float = 1e-3
     settle: float = 0.5
     torque_per_residual: float = 0.0
+    consistency_window: float = 5.0
+    consistency_ratio: float = 1.5
+    velocity_std: float = math.nan
+    shares: Optional[object] = None
 
 
 @dataclass
@@ -441,6 +450,13 @@ class MonitorState:
     max_output: str = ''
     implied_torque: float = 0.0
     last_ratio: Tuple[float, ...] = ()
+    window_ratio: Tuple[float, ...] = ()  # the slow average's ratio, per output
+    max_window_ratio: Tuple[float, ...] = ()  # its largest value once the window filled
+    optimistic_time: float = 0.0  # time with the slow ratio above consistency_ratio
+
+    def ratio_over(self, sums: Sequence[float], count: int) -> Tuple[float, ...]:
+        """Return the whole-run ratio per output from the sums of squared ratios."""
+        return tuple(math.sqrt(x / count) if count else 0.0 for x in sums)
 
 
 class ResidualMonitor:
@@ -461,16 +477,26 @@ class ResidualMonitor:
         self.sigma = np.maximum(np.asarray(settings.residual_std, dtype=float), 1e-300)
         self._sigma = tuple(self.sigma.tolist())  # the per-sample path: plain floats
         self.alpha = -math.expm1(-settings.sample_period / settings.window)
-        self.state = MonitorState(last_ratio=(0.0,) * m)
+        self.beta = -math.expm1(-settings.sample_period / settings.consistency_window)
+        self.fill = max(1, int(round(settings.consistency_window / settings.sample_period)))
+        self.state = MonitorState(last_ratio=(0.0,) * m, window_ratio=(0.0,) * m,
+                                  max_window_ratio=(0.0,) * m)
         self.period = MonitorState(last_ratio=(0.0,) * m)  # since the last diagnostics
+        self.sums = [0.0] * m  # of the squared ratios of every judged sample (whole run)
+        self.judged = 0
         self._restart(None)
         self._t_prev: Optional[float] = None
         self._above_since: Optional[float] = None
         self._flagged = False
 
+    def run_ratio(self) -> Tuple[float, ...]:
+        """Return each output's residual RMS over its prediction, over the whole run."""
+        return self.state.ratio_over(self.sums, self.judged)
+
     def _restart(self, t0: Optional[float]) -> None:
         m = len(self.sigma)
         self._ema = [0.0] * m
+        self._slow = [0.0] * m  # the consistency window's average
         self._mean = 0.0  # ema of the signed position residual
         self._count = 0
         self._start = t0
@@ -511,15 +537,24 @@ class ResidualMonitor:
             self._above_since, self._flagged = None, False
             return
         # the same operations as update_block's, in plain floats (numpy costs ~10 us here)
-        a = self.alpha
-        ema = self._ema
+        a, bb = self.alpha, self.beta
+        ema, slow, sums = self._ema, self._slow, self.sums
         self._count += 1
         corr = -math.expm1(self._count * math.log1p(-a))
-        ratio = []
+        slow_corr = -math.expm1(self._count * math.log1p(-bb))
+        ratio, slow_ratio = [], []
         for j, (rj, sj) in enumerate(zip(residual, self._sigma)):
             x = rj / sj
-            ema[j] = ema[j] + a * (x * x - ema[j])
+            q = x * x
+            ema[j] = ema[j] + a * (q - ema[j])
+            slow[j] = slow[j] + bb * (q - slow[j])
+            sums[j] += q
             ratio.append(math.sqrt(ema[j] / corr))
+            slow_ratio.append(math.sqrt(slow[j] / slow_corr))
+        self.judged += 1
+        self._slow_record(slow_ratio, dt if self._count >= self.fill and
+                          max(slow_ratio) > self.s.consistency_ratio else 0.0,
+                          self._count >= self.fill)
         self._mean = self._mean + a * (residual[0] - self._mean)
         peak = max(ratio)
         above = peak > self.s.ratio
@@ -537,6 +572,15 @@ class ResidualMonitor:
         self._record(ratio, peak, j, int(newly), t if newly else None,
                      dt if qualifies else 0.0,
                      self.s.torque_per_residual * self._mean if qualifies else None)
+
+    def _slow_record(self, slow_ratio: Sequence[float], time_added: float,
+                     filled: bool) -> None:
+        st = self.state
+        st.window_ratio = tuple(float(x) for x in slow_ratio)
+        if filled:
+            st.max_window_ratio = tuple(max(a, float(b)) for a, b in
+                                        zip(st.max_window_ratio, slow_ratio))
+        st.optimistic_time += time_added
 
     def update_block(self, t: np.ndarray, R: np.ndarray) -> None:
         """Take the residuals of a run of accepted samples of one estimate (N x m).
@@ -557,13 +601,26 @@ class ResidualMonitor:
             return
         first = int(np.argmax(judged))  # settle ends within or before the block
         tj, Rj, dtj = t[first:], R[first:], dt[first:]
-        a = self.alpha
+        a, bb = self.alpha, self.beta
         Q = (Rj / self.sigma) ** 2
         ema = first_order_filter(np.full(Q.shape[1], 1.0 - a), a * Q, np.asarray(self._ema))
+        slow = first_order_filter(np.full(Q.shape[1], 1.0 - bb), bb * Q,
+                                  np.asarray(self._slow))
         mean = first_order_filter(1.0 - a, a * Rj[:, 0], self._mean)
         count = self._count + np.arange(1, len(tj) + 1)
         ratio = np.sqrt(ema / -np.expm1(count * math.log1p(-a))[:, None])
+        slow_ratio = np.sqrt(slow / -np.expm1(count * math.log1p(-bb))[:, None])
+        filled = count >= self.fill
+        over = filled & (np.max(slow_ratio, axis=1) > self.s.consistency_ratio)
+        self.sums = [x + float(v) for x, v in zip(self.sums, Q.sum(axis=0))]
+        self.judged += len(tj)
+        peak_slow = np.max(slow_ratio[filled], axis=0) if filled.any() else None
+        self._slow_record(slow_ratio[-1], float(np.sum(dtj[over])), False)
+        if peak_slow is not None:
+            self.state.max_window_ratio = tuple(max(a_, float(b_)) for a_, b_ in
+                                                zip(self.state.max_window_ratio, peak_slow))
         self._ema, self._mean, self._count = ema[-1].tolist(), float(mean[-1]), int(count[-1])
+        self._slow = slow[-1].tolist()
         above = np.max(ratio, axis=1) > self.s.ratio
         # run starts: a carried run continues at the block start
         run_start = self._above_since

@@ -541,25 +541,14 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
            'qw': 10.0 ** x[2], 'qv': 10.0 ** x[3], 'rv': 10.0 ** x[4]}
     stds = {'c': c * ln10 * float(x_std[0]), 'b': (b + B_FLOOR) * ln10 * float(x_std[1]),
             'f+': full_std['f+'], 'f-': full_std['f-']}
-    # held-out quality: innovations against their predicted size; acceleration explained
-    test = solve(x, d.test)
-    if test is not None:
-        pr_t, _, _, _ = test
-        Yf, Uf = pr_t.filters(Y[d.test], regress[d.test])
-        k0 = min(d.burn, len(Yf) // 4)
-        keep = moving[d.test][k0:]
-        r_t = (Yf[k0:] - Uf[k0:] @ p)[keep]
-        result.quality['position_innovation_ratio_held_out'] = float(
+    # held out: the predictor runs through the fit part into the held-out part, whose
+    # innovations (moving samples) are judged against their predicted size
+    whole = slice(0, d.test.stop)
+    Yf, Uf = pr.filters(Y[whole], regress[whole])
+    r_t = (Yf - Uf @ p)[d.test][moving[d.test]]
+    if len(r_t):
+        result.quality['mechanics_position_innovation_ratio_held_out'] = float(
             np.sqrt(np.mean(r_t[:, 0] ** 2) / pr.S[0, 0]))
-        b_, a_ = butter(2, min(20.0, 0.4 / d.dt) * 2 * d.dt)
-        a_t = a_s[d.test]
-        v_t = filtfilt(b_, a_, v_m[d.test])
-        reg_t = filtfilt(b_, a_, regress[d.test], axis=0)
-        a_m = c * v_t - b * d.w_smooth[d.test] + reg_t @ p
-        result.quality['acceleration_fit_held_out [%]'] = float(
-            100.0 * (1.0 - np.linalg.norm(a_t - a_m) / max(np.linalg.norm(a_t - a_t.mean()),
-                                                           1e-300)))
-    result.quality['position_innovation_std [rad]'] = math.sqrt(pr.S[0, 0])
     return {'values': out, 'std': stds}
 
 
@@ -803,7 +792,7 @@ def _observer_noise(d: _Data, structure: str, c: float, b: float,
             return float(np.mean(r[d.test][:, 0] ** 2)) if pr is not None else math.inf
         x_pem = np.concatenate([pem.x, x[fixed:]])
         hp, hm = held(x_pem), held(x)
-        result.quality['pem_vs_ml_position_error_held_out'] = hp / hm
+        result.quality['position_error_ratio_pem_vs_ml_held_out'] = hp / hm
         if hp < hm:
             x = x_pem
     r = None
@@ -813,7 +802,7 @@ def _observer_noise(d: _Data, structure: str, c: float, b: float,
         if pr is not None:
             ratio = np.sqrt(np.mean(r[d.test] ** 2, axis=0) / np.diag(pr.S))
             for name, v in zip(outputs, ratio):
-                result.quality[f'noise_model_{name}_innovation_ratio_held_out'] = float(v)
+                result.quality[f'{name}_innovation_ratio_held_out'] = float(v)
     except (np.linalg.LinAlgError, ValueError):
         pass
     return {'x': dict(zip(names, 10.0 ** x)), 'std': _hessian_std(objective, x, h=1e-2),

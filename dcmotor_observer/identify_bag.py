@@ -62,6 +62,37 @@ def _comments(result, prefix: str = '') -> Dict[str, str]:
     return out
 
 
+HELD_OUT = (0.8, 1.25)  # held-out innovation ratios outside these: the noise model does not fit
+
+
+def held_out_warnings(result, cfg) -> List[str]:
+    """Return what the held-out innovation ratios say, when one is outside :data:`HELD_OUT`.
+
+    The ratios are the observer's outputs' (position, and the current where the observer
+    measures it); what a misfit means for the predicted velocity error comes from the
+    design's noise sources (:meth:`dcmotor_observer.noise.Shares.factor`).
+    """
+    names = ('position', 'current')
+    ratios = [result.quality.get(f'{n}_innovation_ratio_held_out') for n in names]
+    found = [(n, r) for n, r in zip(names, ratios) if r is not None and
+             not HELD_OUT[0] <= r <= HELD_OUT[1]]
+    if not found:
+        return []
+    m = cfg.design.system.m
+    full = [r if r is not None else 1.0 for r in ratios][:m] + [1.0] * max(0, m - 2)
+    shares = cfg.monitor.shares
+    factor = shares.factor(full) if shares is not None else math.nan
+    text = ', '.join(f'{n} {r:.3g}' for n, r in found)
+    out = (f'held-out innovations {text} x their predicted size (outside {HELD_OUT[0]:g} .. '
+           f'{HELD_OUT[1]:g}): the noise model does not fit the held-out part')
+    if any(r > HELD_OUT[1] for _, r in found) and math.isfinite(factor) and factor > 1.05:
+        out += (f'; the predicted velocity error {cfg.prediction.velocity_std:.3g} rad/s is '
+                f'likely about {factor:.2g} x too low')
+    elif all(r < HELD_OUT[0] for _, r in found):
+        out += '; the predicted errors are likely too high there (a pessimistic model)'
+    return [out + ' (record a longer run, of the conditions the joint will see)']
+
+
 def _summary(result, cfg, prefix: str = '') -> Dict[str, object]:
     """Return one joint's summary lines (keys prefixed with ``prefix``)."""
     s: Dict[str, object] = {
@@ -132,6 +163,8 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
         cfgs = {None: build(values)}
         comments = _comments(result)
     for j, cfg in cfgs.items():
+        found = held_out_warnings(results[j if multi else joint][0], cfg)
+        warnings += [(f'joint {j}: {w}' if multi else w) for w in found]
         cert = cfg.design.certificate()
         if not cert.contracting:
             raise ValueError(f'identify: the identified design{f" of joint {j}" if j else ""}'

@@ -239,6 +239,101 @@ def variance_gradient(system, G: np.ndarray, dt: float, noise: NoiseInputs,
     return float(f.Pe[index, index]), grad
 
 
+@dataclass(frozen=True)
+class Shares:
+    """How each noise source adds to the predicted errors (the prediction is linear in them).
+
+    names: the sources (``output:<name>``, ``input:<name>``, ``process:<state>``);
+    velocity: each one's share of the predicted velocity error variance (sums to 1);
+    residual: each one's share of each output's predicted residual variance (m rows, each
+    summing to 1).
+    """
+
+    names: Tuple[str, ...]
+    velocity: Tuple[float, ...]
+    residual: Tuple[Tuple[float, ...], ...]
+
+    def factor(self, ratios, tolerance: float = 0.1) -> float:
+        """Return how much larger the velocity error likely is, given measured residual ratios.
+
+        ratios: each output's residual RMS over its predicted std. An output whose ratio
+        exceeds 1 needs some noise source to be larger than the model says: one whose
+        share of that residual, scaled up to explain it (lambda_s - 1 = (ratio^2 - 1) /
+        share), does not push the other outputs' predicted residuals past what was
+        measured (max(ratio^2, 1) (1 + tolerance)). Of those single causes, the one that
+        raises the velocity error most is taken (the worst that the residuals allow; a
+        residual can only hide a source that hardly reaches it), and the outputs' excesses
+        add. 1: the residuals are no larger than predicted.
+        """
+        A = np.asarray(self.residual, dtype=float)
+        b = np.asarray(self.velocity, dtype=float)
+        rho2 = np.asarray(ratios, dtype=float) ** 2
+        if A.size == 0 or not np.all(np.isfinite(rho2)):
+            return math.nan
+        room = np.maximum(rho2, 1.0) * (1.0 + tolerance) - 1.0  # what each output allows
+        excess_v = 0.0
+        for j in np.flatnonzero(rho2 > 1.0):
+            best = None
+            for k in np.flatnonzero(A[j] > 0):
+                lam = (rho2[j] - 1.0) / A[j, k]  # lambda_s - 1
+                others = np.delete(np.arange(len(rho2)), j)
+                if np.all(A[others, k] * lam <= room[others]):
+                    best = max(best or 0.0, b[k] * lam)
+            if best is None:  # no single cause fits: the output's own noise, at least
+                k = int(np.argmax(A[j]))
+                best = b[k] * (rho2[j] - 1.0) / A[j, k]
+            excess_v += best
+        return float(math.sqrt(1.0 + excess_v))
+
+
+def shares(system, G: np.ndarray, dt: float, noise: NoiseInputs,
+           velocity_index: int) -> Optional[Shares]:
+    """Return the :class:`Shares` of the prediction (None when it is not finite)."""
+    n, m = system.n, system.m
+    r = noise.input_effect.shape[1]
+    sources = []
+    for j in range(m):
+        std = np.zeros(m)
+        std[j] = np.asarray(noise.output_std, dtype=float)[j]
+        sources.append((f'output:{system.output_names[j]}', std, np.zeros((n, r)),
+                        np.zeros((n, n))))
+    for j in range(r):
+        E = np.zeros((n, r))
+        E[:, j] = noise.input_effect[:, j]
+        sources.append((f'input:{system.input_names[j]}', np.zeros(m), E, np.zeros((n, n))))
+    Q = np.asarray(noise.process, dtype=float)
+    diagonal = not np.any(Q - np.diag(np.diag(Q)))
+    for i in range(n) if diagonal else []:
+        Qi = np.zeros((n, n))
+        Qi[i, i] = Q[i, i]
+        sources.append((f'process:{system.state_names[i]}', np.zeros(m), np.zeros((n, r)), Qi))
+    if not diagonal:
+        sources.append(('process', np.zeros(m), np.zeros((n, r)), Q))
+    names, vel, res = [], [], []
+    for name, std, E, Qs in sources:
+        if not (np.any(std) or np.any(E) or np.any(Qs)):
+            continue
+        part = NoiseInputs(std, noise.output_jacobian, E, Qs)
+        try:
+            with np.errstate(all='ignore'):
+                f = _forward(system, np.asarray(G, dtype=float), dt, part)
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        if f is None:
+            return None
+        names.append(name)
+        vel.append(f.Pe[velocity_index, velocity_index])
+        res.append(np.diag(f.Rr))
+    if not names:
+        return None
+    vel, res = np.asarray(vel), np.asarray(res).T  # res: m x sources
+    if not (np.all(np.isfinite(vel)) and np.all(np.isfinite(res))):
+        return None
+    vtot, rtot = max(float(vel.sum()), 1e-300), np.maximum(res.sum(axis=1), 1e-300)
+    return Shares(tuple(names), tuple((vel / vtot).tolist()),
+                  tuple(tuple(row) for row in (res / rtot[:, None]).tolist()))
+
+
 def inputs_for(design, sensors, model_noise, estimate_load: Optional[bool] = None) -> NoiseInputs:
     """Return the :class:`NoiseInputs` of a design from the declared sensor and model noise.
 

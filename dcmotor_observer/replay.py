@@ -70,7 +70,7 @@ from .config import Config, config_of
 from .joints import is_multi, joints_of
 from .paths import config_file
 from .record import CONFIG_KEY, FLOAT, JOINT
-from .report import disturbance_report, inconsistency, noise_report
+from .report import disturbance_report, inconsistency, noise_report, optimism
 from .stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
 BLOCK = 20000  # samples per Estimator.process call (both methods)
@@ -864,6 +864,9 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
     finding = inconsistency(est.monitor.state, est.monitor.s, cfg.design.estimate_load)
     if finding:
         warnings.append(finding)
+    too_low = optimism(est.monitor.state, est.monitor.run_ratio(), est.monitor.s)
+    if too_low:
+        warnings.append(too_low)
     if not cert.contracting:
         warnings.append(f'the gains do not contract: {cert.reason}')
     s = {
@@ -878,6 +881,10 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
         **noise_report(cfg),
         'monitor.max_residual_ratio': est.monitor.state.max_ratio,
         'monitor.inconsistent_time [s]': est.monitor.state.inconsistent_time,
+        **{f'monitor.run_ratio.{n}': v for n, v in zip(est.monitor.s.output_names,
+                                                       est.monitor.run_ratio())},
+        **{f'monitor.max_window_ratio.{n}': v for n, v in zip(
+            est.monitor.s.output_names, est.monitor.state.max_window_ratio)},
         **disturbance_report(cfg, cert),
         'warnings': warnings, 'elapsed [s]': elapsed,
         'samples_per_s': summary.n / elapsed if elapsed > 0 else None,

@@ -17,7 +17,8 @@
 * :func:`disturbance_report`: the certificate's disturbance bound, the velocity error an
   unmodelled torque of ``observer.disturbance_torque`` can cause (docs/tuning.md);
 * :func:`noise_report`: the velocity error the declared noise predicts;
-* :func:`inconsistency`: the residual monitor's finding in words, with a hint.
+* :func:`inconsistency`: the residual monitor's finding in words, with a hint;
+* :func:`optimism`: its slow check: the predicted errors too low, and by how much.
 """
 
 import math
@@ -71,6 +72,46 @@ def noise_report(config) -> Dict[str, object]:
     for name, v in zip(config.design.system.output_names, p.residual_std):
         out[f'predicted_residual_std.{name}'] = float(v)
     return out
+
+
+def optimism(state: MonitorState, run_ratio, settings: MonitorSettings) -> Optional[str]:
+    """Return the slow check's finding: the predicted errors too low (None: they fit).
+
+    From the residual ratios over the whole run (``run_ratio``, per output) and over the
+    consistency window at its highest: by how much the predicted velocity error is too
+    low (:meth:`~dcmotor_observer.noise.Shares.factor`: which noise sources reach which
+    residuals). Above monitor.consistency_ratio the noise model is too optimistic; a
+    residual above it that hardly moves the velocity error is still a noise model that
+    does not fit that output.
+    """
+    limit = settings.consistency_ratio
+    cases = []
+    for ratios, where in ((tuple(run_ratio), 'over the whole run'),
+                          (tuple(state.max_window_ratio),
+                           f'over {settings.consistency_window:g} s at its highest')):
+        if not ratios:
+            continue
+        factor = settings.shares.factor(ratios) if settings.shares is not None else \
+            max(ratios)
+        factor = factor if isinstance(factor, float) and math.isfinite(factor) else max(ratios)
+        cases.append((factor, max(ratios), ratios, where))
+    # the whole run when it says so (the steadier number), else the worst window
+    found = [c for c in cases if c[0] > limit or c[1] > limit]
+    if not found:
+        return None
+    factor, top, ratios, where = found[0]
+    worst = max(range(len(ratios)), key=lambda j: ratios[j])
+    residual = (f'the {settings.output_names[worst]} residual is {ratios[worst]:.3g} x its '
+                f'predicted size {where}')
+    if factor > limit:
+        return (f'predicted velocity error {settings.velocity_std:.3g} rad/s is likely about '
+                f'{factor:.2g} x too low: the noise model is too optimistic ({residual}; run '
+                'identify on a recording of this joint)')
+    if top > limit:
+        return (f'the noise model does not fit: {residual} (the predicted velocity error, '
+                f'{settings.velocity_std:.3g} rad/s, is little affected: about {factor:.2g} x; '
+                'run identify on a recording of this joint)')
+    return None
 
 
 def inconsistency(state: MonitorState, settings: MonitorSettings,

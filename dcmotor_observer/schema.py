@@ -230,6 +230,11 @@ SPECS = [
     _pos('monitor.residual_ratio', 5.0, '', 'WARN when an output residual stays above this '
          'many times its noise-predicted value'),
     _nonneg('monitor.min_duration', 0.2, 's', 'for at least this long'),
+    _pos('monitor.consistency_window', 5.0, 's', 'the slow check of the noise model: the '
+         'residuals averaged over this long (and over the whole run)'),
+    _p('monitor.consistency_ratio', float, 1.5, '', 'WARN that the predicted errors are too '
+       'low (the noise model too optimistic) when that average exceeds this many times its '
+       'predicted value', low=1.0, low_open=True),
     # node I/O
     _p('io.joint_name', str, 'motor_joint', '', 'joint to read from sensor_msgs/JointState '
        'and to publish (one joint; see io.joint_names)'),

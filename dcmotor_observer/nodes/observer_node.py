@@ -65,7 +65,7 @@ from .params import StartupError
 from .runner import main_for, StopFlag
 from ..config import build, Config, manual_gains_of
 from ..joints import joint_values, split_name
-from ..report import disturbance_report, inconsistency, noise_report
+from ..report import disturbance_report, inconsistency, noise_report, optimism
 from ..schema import NODES, per_joint, SCHEMA
 from ..stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
@@ -388,8 +388,15 @@ def channel_status(ch: Channel, now: float, node_name: str, diag_period: float,
         values.append(kv(f'monitor.residual_ratio.{out_name}', r))
     values.append(kv('monitor.max_residual_ratio_last_period', mon.period.max_ratio))
     values.append(kv('monitor.inconsistent_time [s]', mon.state.inconsistent_time))
+    run_ratio = mon.run_ratio()
+    for out_name, r, w in zip(mon.s.output_names, run_ratio, mon.state.window_ratio):
+        values.append(kv(f'monitor.run_ratio.{out_name}', r))
+        values.append(kv(f'monitor.window_ratio.{out_name}', w))
     st.values = values
     finding = inconsistency(mon.period, mon.s, cfg.design.estimate_load)
+    too_low = optimism(mon.state, run_ratio, mon.s)
+    if too_low:
+        finding = f'{finding}; {too_low}' if finding else too_low
     mon.reset_period()
     trigger = ch.stream.trigger_topic
     silent = now - ch.last_rx.get(trigger, -math.inf)
