@@ -21,7 +21,10 @@ estimator gets) and returns its velocity estimate [rad/s] at every sample:
   fd+lowpass  fd through a first-order low-pass; hyperparameter: the cutoff [Hz]
   ca-kf       a constant-acceleration Kalman filter on the position only (states theta,
               omega, alpha; alpha a random walk); hyperparameter: the jerk intensity q
-              [rad^2/s^5]; measurement noise the encoder's quantum^2 / 12
+              [rad^2/s^5]; measurement noise the encoder's quantum^2 / 12; tuned either
+              against the truth or, as a user without a velocity sensor tunes it, by the
+              likelihood of its innovations over (q, the position noise r)
+              (:func:`constant_acceleration_nll`)
   motor-kf    a Kalman filter on a linear motor model with known inputs and a load state
               (:class:`LinearModel`); hyperparameters: the process-noise intensities of
               the velocity and of the load state
@@ -102,8 +105,11 @@ def discretise(A: np.ndarray, B: np.ndarray, Qc: np.ndarray, dt: float
     return Ad, Bd, 0.5 * (Qd + Qd.T)
 
 
-def kalman_gain(Ad: np.ndarray, C: np.ndarray, Qd: np.ndarray, R: np.ndarray) -> np.ndarray:
+def kalman_gain(Ad: np.ndarray, C: np.ndarray, Qd: np.ndarray, R: np.ndarray,
+                covariance: bool = False):
     """Return the steady-state a-posteriori Kalman gain L = P C^T (C P C^T + R)^-1.
+
+    ``covariance``: return (L, P) with P the prediction (a priori) error covariance.
 
     P is the stabilising solution of the discrete Riccati equation of the prediction
     error, solved in state units that make the noise of order one (badly scaled models
@@ -133,7 +139,7 @@ def kalman_gain(Ad: np.ndarray, C: np.ndarray, Qd: np.ndarray, R: np.ndarray) ->
     F = (np.eye(n) - L @ C) @ Ad
     if not np.max(np.abs(np.linalg.eigvals(F))) < 1.0:
         raise np.linalg.LinAlgError('the Kalman filter is not stable')
-    return L
+    return (L, P) if covariance else L
 
 
 def kalman_run(Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, L: np.ndarray,
@@ -176,6 +182,29 @@ def constant_acceleration_kf(t: np.ndarray, position: np.ndarray, quantum: float
     Y = np.asarray(position, dtype=float)[:, None]
     X = kalman_run(Ad, Bd, C, L, Y, np.zeros((len(Y), 0)), np.array([Y[0, 0], 0.0, 0.0]))
     return X[:, 1]
+
+
+def constant_acceleration_nll(t: np.ndarray, position: np.ndarray, q: float, r: float,
+                              burn: int = 500) -> float:
+    """Return the Gaussian negative log-likelihood of the CA filter's innovations.
+
+    What a user without a velocity sensor tunes by: the one-step position predictions of
+    the filter with jerk intensity q [rad^2/s^5] and position noise r [rad^2], on the
+    recording itself. The first ``burn`` samples (the start-up transient) are left out.
+    """
+    dt = float(np.median(np.diff(t)))
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+    C = np.array([[1.0, 0.0, 0.0]])
+    Ad, Bd, Qd = discretise(A, np.zeros((3, 0)), np.diag([0.0, 0.0, q]), dt)
+    R = np.array([[r]])
+    L, P = kalman_gain(Ad, C, Qd, R, covariance=True)
+    S = float((C @ P @ C.T + R)[0, 0])  # the innovations' variance
+    Y = np.asarray(position, dtype=float)[:, None]
+    X = kalman_run(Ad, Bd, C, L, Y, np.zeros((len(Y), 0)), np.array([Y[0, 0], 0.0, 0.0]))
+    pred = X[:-1] @ Ad.T  # x_(k|k-1) from x_(k-1|k-1)
+    e = Y[1:, 0] - pred[:, 0]
+    e = e[burn:]
+    return 0.5 * float(len(e) * math.log(2 * math.pi * S) + np.sum(e * e) / S)
 
 
 @dataclass(frozen=True)

@@ -96,9 +96,10 @@ SETTLE = 0.5  # [s]: errors before this are the initial transient, not scored
 IDENTIFY_SIGNALS = ('position', 'armature_current', 'armature_voltage', 'field_current')
 DROPPED = ('observer.gains', 'observer.gain_matrix', 'observer.velocity_gain',
            'observer.load_gain')  # identify_bag drops them: the tuning sets the gains
-PEERS = ('fd', 'fd+lowpass', 'ca-kf', 'motor-kf', 'motor-kf (identified)')
+PEERS = ('fd', 'fd+lowpass', 'ca-kf', 'ca-kf (likelihood)', 'motor-kf',
+         'motor-kf (identified)')
 # the peers a user with a real motor can run: everything but a filter given the true motor
-SAME_INFORMATION = ('fd', 'fd+lowpass', 'ca-kf', 'motor-kf (identified)')
+SAME_INFORMATION = ('fd', 'fd+lowpass', 'ca-kf', 'ca-kf (likelihood)', 'motor-kf (identified)')
 METHODS = ('package', 'paper') + PEERS
 
 
@@ -127,12 +128,18 @@ def scenarios(duration: float) -> List[Scenario]:
                 'simulator.load.offset': 0.0, 'simulator.load.step_time': at}
     ctms_tune = {'simulator.seed': 2, 'simulator.voltage.amplitude': 10.0,
                  'simulator.voltage.frequency': 0.3, 'simulator.voltage.step_time': 0.25}
+    servo_tune = {'simulator.seed': 2, 'simulator.velocity.offset': 120.0,
+                  'simulator.velocity.amplitude': 80.0, 'simulator.velocity.frequency': 0.3,
+                  'simulator.load.step_time': late}
     return [
         Scenario('servo (small_servo.yaml as shipped)', 'small_servo.yaml',
-                 {'simulator.seed': 1},
-                 {'simulator.seed': 2, 'simulator.velocity.amplitude': 20.0,
-                  'simulator.velocity.frequency': 0.5, 'simulator.velocity.step_time': 0.2,
-                  'simulator.load.step_time': late}),
+                 {'simulator.seed': 1}, servo_tune),
+        Scenario('servo, cross-condition (identified turning forward, tested backward, '
+                 'another speed and load)', 'small_servo.yaml',
+                 {'simulator.seed': 3, 'simulator.velocity.offset': -100.0,
+                  'simulator.velocity.amplitude': 60.0, 'simulator.velocity.frequency': 0.35,
+                  'simulator.load.amplitude': -0.01,
+                  'simulator.load.step_time': min(6.0, 0.3 * duration)}, servo_tune),
         Scenario('CTMS, nominal', 'ctms_pm_motor.yaml', {'simulator.seed': 1}, ctms_tune),
         Scenario('CTMS, load step 5 mN*m', 'ctms_pm_motor.yaml',
                  {'simulator.seed': 1, **step(0.005, 1.0)}, {**ctms_tune, **step(0.005, late)}),
@@ -209,7 +216,7 @@ def _estimate(cfg, run, motor) -> dict:
     d = cfg.design
     sig = {k: run.measured[k] for k in d.model.signals}
     est = Estimator(d, cfg.limits, cfg.monitor, cfg.sensors.current_noise_std).process(
-        {'t': run.t, **sig})
+        {'t': run.stamps, **sig})
     w = np.full(len(run.t), np.nan)
     w[est.index] = est.physical['velocity']
     out = _metrics(run, w)
@@ -227,7 +234,7 @@ def identified_values(base, run) -> tuple:
     gains, overlaid with what identify found (it sets tuning auto).
     """
     samples = {k: run.measured[k] for k in IDENTIFY_SIGNALS if k in run.measured}
-    samples['t'] = run.t
+    samples['t'] = run.stamps  # what the driver stamped (identify finds out if they jitter)
     result = identify(samples, base.motor, structure='auto')
     values = _seed_values(base)
     for k in DROPPED:
@@ -417,6 +424,23 @@ def run_peers(scn: Scenario, base, tune, test, identified=None) -> tuple:
         p = peers.grid_search(score(ca), [peers.LogGrid('q', 1e2, 1e10, 4)])
         res['ca-kf'] = {**_metrics(test, ca(test, *p.values.values())), 'tuning_rmse': p.score}
         picks['ca-kf'] = _pick_record(p, {'q': 'rad^2/s^5'})
+
+        def ca_nll(qj, r):
+            return peers.constant_acceleration_nll(tune.t, tune.measured['position'], qj, r)
+
+        coarse = peers.grid_search(ca_nll, [peers.LogGrid('q', 1e2, 1e10, 1),
+                                            peers.LogGrid('r', q * q / 1200, q * q / 1.2, 1)])
+        qc, rc = coarse.values['q'], coarse.values['r']
+        fine = peers.grid_search(ca_nll, [peers.LogGrid('q', qc / 10, qc * 10, 4),
+                                          peers.LogGrid('r', rc / 10, rc * 10, 4)])
+        qf, rf = fine.values['q'], fine.values['r']
+
+        def ca_r(run, qj=qf, r=rf):
+            return peers.constant_acceleration_kf(run.t, run.measured['position'],
+                                                  math.sqrt(12.0 * r), qj)
+        res['ca-kf (likelihood)'] = {**_metrics(test, ca_r(test)),
+                                     'tuning_rmse': _metrics(tune, ca_r(tune))['rmse']}
+        picks['ca-kf (likelihood)'] = _pick_record(fine, {'q': 'rad^2/s^5', 'r': 'rad^2'})
     voltage = 'armature_voltage' in tune.measured
     sources = [('motor-kf', base)]
     if identified is not None:

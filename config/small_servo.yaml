@@ -6,7 +6,8 @@
 # 10,000-count encoder at 1 kHz, current noise of sigma 0.45 A with outliers of several A
 # and a negative lag-1 correlation, a broadband torque the model does not have (about
 # 10 % of the Coulomb friction, 30-40 rad/s^2 per unit inertia in a 20 Hz band), and a run
-# that turns one way only at 50 to 250 rad/s. R and L only matter to the simulated current
+# that turns one way only at 50 to 250 rad/s, stamped by a driver when it reads (20 us of
+# jitter on a steady 1 kHz). R and L only matter to the simulated current
 # loop's plant and cannot be identified without a voltage.
 # The observer section is what `identify` writes for such a recording: current_filtered
 # (the current as a noisy torque measurement, weighed against the position), a load
@@ -44,6 +45,7 @@
       torque_noise: 0.0005              # [N*m*sqrt(s)]: the broadband torque
     limits:
       current_outlier_threshold: 5.0    # x current_noise_std from the median of 7
+      clock: regular                    # the drive samples at 1 kHz; its stamps jitter
     simulator:
       rate: 1000.0                      # [Hz]
       drive: velocity
@@ -52,6 +54,7 @@
       max_current: 4.0                  # [A]
       disturbance_std: 0.007            # [N*m] RMS, broadband (50 Hz corner)
       disturbance_bandwidth: 50.0       # [Hz]
+      stamp_jitter: 2.0e-5              # [s]: the driver stamps when it reads
       velocity:
         profile: sine                   # one way only: 150 +- 100 rad/s at 0.25 Hz
         offset: 150.0

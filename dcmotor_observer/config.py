@@ -26,6 +26,7 @@ The core's fields are filled from parameter names through
 """
 
 from dataclasses import dataclass, field, replace
+import hashlib
 import math
 from typing import Any, Dict, Optional, Tuple
 
@@ -95,6 +96,81 @@ def _manual_gains(v: Dict[str, Any], model) -> Tuple[tuple, Optional[list]]:
     return (gains or tuple(model.paper_gains)), (gm or None)
 
 
+TUNER = 'tuner-2'  # the tuner's version: stored gains of another version are tuned again
+# what the tuned gains depend on, by section (observer.tuned_* and the manual gains apart)
+FINGERPRINTED = {
+    'motor': ('motor.',),
+    'sensors': ('sensors.encoder_counts_per_rev', 'sensors.current_noise_std',
+                'sensors.position_noise_std', 'sensors.typical_'),
+    'model_noise': ('model_noise.',),
+    'observer': ('observer.model', 'observer.tuning', 'observer.estimate_load',
+                 'observer.certificate_norm', 'observer.norm_weights', 'observer.max_peak',
+                 'observer.sample_period', 'observer.max_bandwidth', 'observer.min_rate'),
+}
+
+
+def fingerprint(values: Dict[str, Any]) -> str:
+    """Return the hash of what the tuning depends on: 'tuner-2:motor=...,sensors=...,...'."""
+    parts = []
+    for section, prefixes in FINGERPRINTED.items():
+        items = sorted((k, values[k]) for k in values
+                       if k in SCHEMA and not SCHEMA[k].alias_of and k.startswith(prefixes))
+        text = ';'.join(f'{k}={float(v).hex() if isinstance(v, float) else v!r}'
+                        for k, v in items)
+        parts.append(f'{section}={hashlib.sha256(text.encode()).hexdigest()[:12]}')
+    return f'{TUNER}:' + ','.join(parts)
+
+
+def _changed(stored: str, now: str) -> str:
+    """Return which sections differ between two fingerprints, in words."""
+    if not stored.startswith(TUNER + ':'):
+        return f'by another tuner ({stored.split(":")[0] or "none"}; this one is {TUNER})'
+    old = dict(p.split('=') for p in stored.split(':', 1)[1].split(',') if '=' in p)
+    new = dict(p.split('=') for p in now.split(':', 1)[1].split(','))
+    diff = [k for k in new if old.get(k) != new[k]]
+    return 'for other ' + ', '.join(f'{k}.* values' for k in diff)
+
+
+def stored_design(v: Dict[str, Any], common: dict, model, warnings: list
+                  ) -> Optional[ObserverDesign]:
+    """Return the design of the gains stored with the file, if they still hold (else None).
+
+    They hold when observer.tuned_fingerprint matches these values and the stored metric
+    still certifies them (rate >= observer.min_rate within the peak bound: one symmetric
+    eigenvalue problem); otherwise a warning says why they are tuned again.
+    """
+    G = v['observer.tuned_gains']
+    if not G:
+        return None
+    now = fingerprint(v)
+    if v['observer.tuned_fingerprint'] != now:
+        why = _changed(v['observer.tuned_fingerprint'], now)
+        warnings.append(f'observer.tuned_gains were tuned {why}: tuned again (tune FILE '
+                        '--write FILE stores the new gains)')
+        return None
+    try:
+        d = ObserverDesign(model=model, gains=(), gain_matrix=G,
+                           metric=v['observer.tuned_metric'] or None, **common)
+    except FieldError as e:
+        warnings.append(f'observer.tuned_gains: {e.rule}: tuned again')
+        return None
+    if d.metric_rate() < v['observer.min_rate']:
+        warnings.append('observer.tuned_gains: their stored metric no longer certifies them at '
+                        f'observer.min_rate = {v["observer.min_rate"]:g} 1/s: tuned again')
+        return None
+    return d
+
+
+def tuned_values(design: ObserverDesign, values: Dict[str, Any]) -> Dict[str, Any]:
+    """Return the observer.tuned_* values that store a tuned design's gains with its values."""
+    n = design.system.n
+    T = design.certificate_transform()
+    return {'observer.tuned_gains': [float(x) for x in np.ravel(design.G)],
+            'observer.tuned_metric': [float(x) for x in np.ravel(T)] if T.size == n * n
+            else [],
+            'observer.tuned_fingerprint': fingerprint(values)}
+
+
 def design_from(values: Dict[str, Any], motor: MotorParameters, sensors: SensorModel,
                 noise: ModelNoise, warnings: list) -> ObserverDesign:
     """Return the observer design from validated values (runs the tuner for auto, max_rate).
@@ -124,6 +200,9 @@ def design_from(values: Dict[str, Any], motor: MotorParameters, sensors: SensorM
     paper = ObserverDesign(model=model, gains=tuple(model.paper_gains), **common)
     if tuning == 'paper':
         return paper
+    stored = stored_design(v, common, model, warnings)
+    if stored is not None:
+        return stored
     dt = v['observer.sample_period']
     if tuning == 'max_rate':
         return max_rate_tune(paper, dt, v['observer.max_bandwidth'] or None)
@@ -213,7 +292,8 @@ class Config:
         sc = Scenario(plant=self.plant(), x0=self.plant_initial_state(),
                       inputs=self.plant_inputs(), load=self.profile('simulator.load'),
                       sensors=self.sensors, drive=drive_from(self.values),
-                      disturbance=Disturbance(**_fields('Disturbance', self.values)))
+                      disturbance=Disturbance(**_fields('Disturbance', self.values)),
+                      stamp_jitter=self.values['simulator.stamp_jitter'])
         return replace(sc, **changes) if changes else sc
 
 

@@ -28,12 +28,13 @@ is made: a design that exists is a valid one.
 """
 
 from dataclasses import dataclass, field
+import math
 from typing import List, Optional, Sequence
 
 import numpy as np
 
-from .contraction import Certificate, certify, disturbance_bound, DisturbanceBound, \
-    log_norm, lyapunov_metric, transformed
+from .contraction import balancing_weights, Certificate, certify, disturbance_bound, \
+    DisturbanceBound, log_norm, lyapunov_metric, peak_bound_of, transformed
 from .errors import FieldError
 from .motors import ObserverModel
 from .observer import Observer
@@ -144,6 +145,26 @@ class ObserverDesign:
         T = np.asarray(self.metric, dtype=float)
         n = self.system.n
         return (T.reshape(n, n),) if T.size == n * n else ()
+
+    def metric_rate(self) -> float:
+        """Return the rate [1/s] the stored metric certifies (-inf: none, or past max_peak).
+
+        The cheap re-check of gains that travel with their certificate: one log norm.
+        """
+        if not self.hints:
+            return -math.inf
+        T = self.hints[0]
+        M = self.error_matrix
+        w = self._w if self._w is not None else balancing_weights(M)
+        if not peak_bound_of(T, w) <= self.max_peak:
+            return -math.inf
+        return -log_norm(transformed(M, T))
+
+    def certificate_transform(self) -> np.ndarray:
+        """Return the transform T of the norm that certifies the design (its metric if set)."""
+        if self.hints:
+            return self.hints[0]
+        return np.asarray(self.certificate().transform, dtype=float)
 
     def rate(self, candidates: int = 16) -> float:
         """Return the certified rate -mu [1/s] in the design's norm (fast, for tuning)."""

@@ -55,7 +55,7 @@ import warnings
 import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.optimize import minimize, minimize_scalar
-from scipy.signal import butter, filtfilt, lfilter, ss2tf
+from scipy.signal import butter, filtfilt, lfilter
 
 from .estimator import Clock, Limits
 from .linalg import expm
@@ -65,6 +65,7 @@ from .noise import process_discretised
 MIN_SECONDS = 2.0
 MIN_SAMPLES = 1000
 SIGN_WIDTH = 0.5  # [rad/s]: the smooth sign tanh(omega / width) of the friction regressors
+LOAD_SEGMENT = 2.0  # [s]: the mechanics fit lets the load step every this long
 B_FLOOR = 1e-3  # [1/s]: Bv/J is searched as log10(Bv/J + B_FLOOR), so 0 is reachable
 
 
@@ -234,26 +235,67 @@ class _Predictor:
         self.F = Ad - L @ C
         self.L, self.Bd, self.C = L, Bd, C
         self.rho = float(np.max(np.abs(np.linalg.eigvals(self.F))))
+        self._tfs: Dict[tuple, tuple] = {}
+        self._den: Optional[np.ndarray] = None
 
     def filters(self, Y: np.ndarray, U: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
         """Return (Y_f: N x m, U_f: N x m x r) as described in the class docstring."""
         N, m = Y.shape
-        r = U.shape[1]
+        r = U.shape[1]  # noqa: F841 (kept for symmetry of the two halves)
         Ubar = np.vstack([0.5 * (U[:-1] + U[1:]), U[-1:]])
         Yf = Y.copy()
         for j in range(m):
-            num, den = ss2tf(self.F, self.L[:, j:j + 1], self.C, np.zeros((m, 1)))
             for i in range(m):
                 # the predicted y_i from y_j: a one-step delay (x_k+1 uses y_k)
-                Yf[:, i] -= lfilter(num[i], den, Y[:, j])
+                num, den = self._tf(self.L[:, j], self.C[i])
+                Yf[:, i] -= lfilter(num, den, Y[:, j])
+        return Yf, self.input_filters(U, Ubar)
+
+    def input_filters(self, U: np.ndarray, Ubar: Optional[np.ndarray] = None) -> np.ndarray:
+        """Return U_f (N x m x r): the predicted outputs driven by the inputs alone."""
+        N, r = U.shape
+        m = self.m
+        if Ubar is None:
+            Ubar = np.vstack([0.5 * (U[:-1] + U[1:]), U[-1:]])
         Uf = np.zeros((N, m, r))
         if r:
-            num, den = ss2tf(self.F, self.Bd, self.C, np.zeros((m, self.Bd.shape[1])))
-            for i in range(m):
-                b = num[i] if num.ndim == 2 else num
+            Bu = self.Bd[:, 0] if self.Bd.shape[1] else np.zeros(self.F.shape[0])
+            for i in range(m):  # every regressor enters as the first input does
+                num, den = self._tf(Bu, self.C[i])
                 for k in range(r):
-                    Uf[:, i, k] = lfilter(b, den, Ubar[:, k])
-        return Yf, Uf
+                    Uf[:, i, k] = lfilter(num, den, Ubar[:, k])
+        return Uf
+
+    def _tf(self, b: np.ndarray, c: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Return (num, den) of c^T (zI - F)^-1 b (SISO): den = det(zI - F), and num =
+        det(zI - F + b c^T) - det(zI - F) by the matrix determinant lemma."""
+        key = (b.tobytes(), c.tobytes())
+        if key not in self._tfs:
+            den = self._den if self._den is not None else np.real(np.poly(self.F))
+            self._den = den
+            num = np.real(np.poly(self.F - np.outer(b, c))) - den
+            self._tfs[key] = (num, den)
+        return self._tfs[key]
+
+
+def _segment_responses(pr: '_Predictor', N: int, starts: List[int]) -> np.ndarray:
+    """Return the filtered inputs (N x m x S) of unit steps of an input at ``starts``.
+
+    What :meth:`_Predictor.filters` gives for u_k = 1 from sample k0 on, from one step
+    response, shifted (the predictor is time-invariant). The held input is the mean of
+    the two ends of a period, half a step one sample before k0: half of the response
+    shifted by k0 - 1, half shifted by k0.
+    """
+    base = 0.5 * pr.input_filters(np.ones((N, 1)))[:, :, 0]  # half a step at sample 0
+    out = np.zeros((pr.m, N, len(starts)))
+    for i in range(pr.m):
+        for j, k0 in enumerate(starts):
+            if k0 == 0:
+                out[i, :, j] = 2.0 * base[:, i]
+                continue
+            out[i, k0 - 1:, j] += base[:N - k0 + 1, i]
+            out[i, k0:, j] += base[:N - k0, i]
+    return out.transpose(1, 0, 2)
 
 
 def _nll(r: np.ndarray, S: np.ndarray) -> float:
@@ -391,7 +433,9 @@ def _prepare(s: Dict[str, np.ndarray], kind: str, hold_out: float,
     if np.std(slow) < 3 * passed:
         result.warnings.append('the current hardly changes: the torque gain c = K/J is poorly '
                                'excited (drive the motor back and forth)')
-    w = smoothed_velocity(t, pos)
+    # the fits take the samples as regular (period dt): so does the smoothed velocity (the
+    # stamps of a driver that stamps when it reads jitter; differencing them would not)
+    w = smoothed_velocity(Clock(Limits(sample_period=dt, clock='regular')).times(t), pos)
     cut = int(round((1.0 - hold_out) * N))
     burn = min(int(round(0.5 / dt)), cut // 4)
     return _Data(t=t, y=pos - pos[0], current=i_gated, torque_input=u, field=field,
@@ -452,14 +496,44 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
     v_scale = max(float(np.std(v_m)), 1e-12)
     tr = d.train
 
+    coloured = os.environ.get('DCMOTOR_COLOURED', '0') == '1'
+    walk = os.environ.get('DCMOTOR_LOADWALK', '0') == '1'
+    if coloured or walk:
+        C = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
+        B = np.array([[0.0], [1.0], [0.0], [0.0]])
+
     # searched in decades: x = log10 of (c, b + B_FLOOR, q_w, q_v, r_v)
     def model(x):
         c, b = 10.0 ** x[0], max(10.0 ** x[1] - B_FLOOR, 0.0)
         qw, qv, rv = 10.0 ** x[2], 10.0 ** x[3], 10.0 ** x[4]
+        if walk:  # a load that changes: a random walk (tau' = noise), omega' -= tau
+            qd = 10.0 ** x[5]
+            A = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, -b, c, -1.0], [0.0, 0.0, 0.0, 0.0],
+                          [0.0, 0.0, 0.0, 0.0]])
+            return _Predictor(A, B, C, np.diag([0.0, qw, qv, qd]), np.diag([d.R_theta, rv]),
+                              d.dt)
+        if coloured:
+            lam, qd = 10.0 ** x[5], 10.0 ** x[6]
+            A = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, -b, c, 1.0], [0.0, 0.0, 0.0, 0.0],
+                          [0.0, 0.0, 0.0, -lam]])
+            return _Predictor(A, B, C, np.diag([0.0, qw, qv, qd]), np.diag([d.R_theta, rv]),
+                              d.dt)
         A = np.array([[0.0, 1.0, 0.0], [0.0, -b, c], [0.0, 0.0, 0.0]])
         return _Predictor(A, B, C, np.diag([0.0, qw, qv]), np.diag([d.R_theta, rv]), d.dt)
 
     moving = _moving(d)
+    seg = int(round(LOAD_SEGMENT / d.dt))
+    steps = list(range(seg, d.train.stop - seg // 2, seg)) if \
+        os.environ.get('DCMOTOR_SEGMENTS', '1') == '1' else []
+
+    def design(pr, part):
+        """Return the filtered outputs and, per output, the filtered regressors (N x p)."""
+        Yf, Uf = pr.filters(Y[part], regress[part])
+        X = [Uf[:, i, :] for i in range(Yf.shape[1])]
+        if steps:  # the load's steps (a load that changes): offsets from these samples on
+            S = _segment_responses(pr, len(Yf), steps)
+            X = [np.hstack([Xi, S[:, i, :]]) for i, Xi in enumerate(X)]
+        return Yf, X
 
     def solve(x, part):
         try:
@@ -468,25 +542,25 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
             return None
         if not pr.rho < 1.0:
             return None
-        Yf, Uf = pr.filters(Y[part], regress[part])
+        Yf, X = design(pr, part)
         k0 = d.burn if part.start == 0 else min(d.burn, len(Yf) // 4)
         keep = np.flatnonzero(moving[part][k0:]) + k0
-        Yk, Uk = Yf[keep], Uf[keep]
+        y0, y1 = Yf[keep, 0], Yf[keep, 1]
+        X0, X1 = X[0][keep], X[1][keep]
         try:  # whitening: r^T S^-1 r = |Wh r|^2 (S not positive definite: not a candidate)
             Wh = np.linalg.cholesky(np.linalg.inv(pr.S)).T
         except np.linalg.LinAlgError:
             return None
-        yw = np.concatenate([Wh[0, 0] * Yk[:, 0] + Wh[0, 1] * Yk[:, 1],
-                             Wh[1, 1] * Yk[:, 1]])
-        Aw = np.concatenate([Wh[0, 0] * Uk[:, 0, :] + Wh[0, 1] * Uk[:, 1, :],
-                             Wh[1, 1] * Uk[:, 1, :]])
+        A1, A2 = Wh[0, 0] * X0 + Wh[0, 1] * X1, Wh[1, 1] * X1
+        b1, b2 = Wh[0, 0] * y0 + Wh[0, 1] * y1, Wh[1, 1] * y1
+        normal = A1.T @ A1 + A2.T @ A2
         try:
-            p = np.linalg.solve(Aw.T @ Aw + 1e-12 * np.eye(Aw.shape[1]), Aw.T @ yw) \
-                if Aw.shape[1] else np.zeros(0)
+            p = np.linalg.solve(normal + 1e-12 * np.eye(len(normal)), A1.T @ b1 + A2.T @ b2) \
+                if len(normal) else np.zeros(0)
         except np.linalg.LinAlgError:
             return None
-        r = Yk - Uk @ p
-        return pr, p, r, Aw
+        r = np.column_stack([y0 - X0 @ p, y1 - X1 @ p])
+        return pr, p, r, normal
 
     def objective(x):
         if not np.all(np.abs(x) < 18):
@@ -509,11 +583,13 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
     qw0 = math.log10(max((c0 * v_scale) ** 2 * d.dt, 1e-12))
     # c0 is only a rough guess (least squares on noisy data is biased): first a grid over
     # (c, b) with the noise at its rough level, then a quasi-Newton search of everything
-    # from the three best grid points
+    # from the best grid point
+    extra = [qw0 - 1.0] if walk else [math.log10(2 * math.pi * 30.0), qw0 + 3.0] \
+        if coloured else []
     grid = [np.array([math.log10(c0) + k * math.log10(2.0), math.log10(b0 + B_FLOOR),
-                      qw0, qv0, rv0])
-            for k in range(-3, 9) for b0 in (0.0, 0.1, 0.5, 2.0, 10.0, 50.0)]
-    ranked = sorted(grid, key=objective)[:2]
+                      qw0, qv0, rv0] + extra)
+            for k in range(-3, 9) for b0 in (0.0, 0.3, 3.0, 30.0)]
+    ranked = sorted(grid, key=objective)[:1]
     runs = [minimize(objective, x0, method='L-BFGS-B',
                      options={'maxiter': 60, 'eps': 1e-5}) for x0 in ranked]
     best = min(runs, key=lambda r: r.fun)
@@ -521,9 +597,9 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
         raise IdentificationError('identify: no stable predictor fits the data (is the '
                                   "position really the motor's angle, in rad?)")
     x = best.x
-    pr, p, r, Aw = solve(x, tr)
+    pr, p, r, normal = solve(x, tr)
     try:
-        p_std = np.sqrt(np.maximum(np.diag(np.linalg.inv(Aw.T @ Aw)), 0.0))
+        p_std = np.sqrt(np.maximum(np.diag(np.linalg.inv(normal)), 0.0))
     except np.linalg.LinAlgError:
         p_std = np.full(len(p), math.nan)
     x_std = _hessian_std(objective, x, h=1e-3)
@@ -543,12 +619,11 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
             'f+': full_std['f+'], 'f-': full_std['f-']}
     # held out: the predictor runs through the fit part into the held-out part, whose
     # innovations (moving samples) are judged against their predicted size
-    whole = slice(0, d.test.stop)
-    Yf, Uf = pr.filters(Y[whole], regress[whole])
-    r_t = (Yf - Uf @ p)[d.test][moving[d.test]]
+    Yf, X = design(pr, slice(0, d.test.stop))
+    r_t = (Yf[:, 0] - X[0] @ p)[d.test][moving[d.test]]
     if len(r_t):
         result.quality['mechanics_position_innovation_ratio_held_out'] = float(
-            np.sqrt(np.mean(r_t[:, 0] ** 2) / pr.S[0, 0]))
+            np.sqrt(np.mean(r_t ** 2) / pr.S[0, 0]))
     return {'values': out, 'std': stds}
 
 
@@ -784,7 +859,7 @@ def _observer_noise(d: _Data, structure: str, c: float, b: float,
             return math.log(float(np.mean(e[:, 0] ** 2))) + math.log(ratio) ** 2
 
         pem = minimize(lambda xp: position_error(xp, d.train), x[:fixed], method='Nelder-Mead',
-                       options={'xatol': 1e-3, 'fatol': 1e-6, 'maxfev': 400})
+                       options={'xatol': 1e-3, 'fatol': 1e-6, 'maxfev': 300})
         whole = slice(0, d.test.stop)
 
         def held(z):
@@ -805,8 +880,7 @@ def _observer_noise(d: _Data, structure: str, c: float, b: float,
                 result.quality[f'{name}_innovation_ratio_held_out'] = float(v)
     except (np.linalg.LinAlgError, ValueError):
         pass
-    return {'x': dict(zip(names, 10.0 ** x)), 'std': _hessian_std(objective, x, h=1e-2),
-            'innovations': r}
+    return {'x': dict(zip(names, 10.0 ** x)), 'innovations': r}
 
 
 def _clock(d: _Data, innovations: Optional[np.ndarray], result: Identification) -> str:

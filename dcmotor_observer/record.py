@@ -69,8 +69,9 @@ def record(config_path: str, duration: float, out: str, start_ns: Optional[int] 
     prefix = {j: f'/{j}/' if multi else '/' for j in joints}
     any_effort = any(effort.values())  # an effort array is full or empty: every joint's
     t = runs[joints[0]].t
+    stamps = runs[joints[0]].stamps  # the joints share one JointState: its stamps
     with BagWriter(out, custom) as w:
-        for k, tk in enumerate(t):
+        for k, tk in enumerate(stamps):
             ns = start + int(round(tk * 1e9))
             # the simulator node's order: held inputs, then the trigger, then the truth
             for j in joints:

@@ -156,6 +156,15 @@ SPECS = [
        'output (estimate_load)'),
     _p('observer.gain_matrix', list, [], '', 'full G, row-major n x m; replaces the '
        'structure when not empty (tuning: manual)'),
+    _p('observer.tuned_gains', list, [], '', 'auto and max_rate: the gains (G, row-major) '
+       'the tuner found, stored with observer.tuned_metric and observer.tuned_fingerprint by '
+       '`tune --write` and `identify`, and used as they are (their certificate re-checked) '
+       'while the fingerprint matches; [] or a stale fingerprint: tune'),
+    _p('observer.tuned_metric', list, [], '', 'the transform T (row-major) of the P-norm '
+       '||T e|| that certifies observer.tuned_gains (lyapunov norm)'),
+    _p('observer.tuned_fingerprint', str, '', '', 'a hash of every value the tuning depends '
+       'on (motor, sensors, model noise, observer settings, sample period, tuner version), '
+       'by section: which of them changed since the gains were stored'),
     _p('observer.certificate_norm', str, 'spectral', '', 'norm of the contraction '
        'certificate: spectral (eq. (10)), weighted (||W e||), lyapunov (P-norm)',
        choices=NORMS),
@@ -270,6 +279,9 @@ SPECS = [
             'friction)'),
     _pos('simulator.disturbance_bandwidth', 100.0, 'Hz', 'corner frequency of that torque '
          '(first-order spectrum)'),
+    _nonneg('simulator.stamp_jitter', 0.0, 's', 'std of the jitter of the published stamps '
+            'around the sample times (a driver that stamps when it reads; within +-0.45 '
+            'sample periods), the samples themselves on the steady clock'),
     _p('simulator.initial_position', float, 0.0, 'rad', 'initial rotor angle'),
     _p('simulator.initial_velocity', float, 0.0, 'rad/s', 'initial velocity'),
     _p('simulator.initial_armature_current', float, 0.0, 'A', 'initial armature current'),
@@ -315,7 +327,7 @@ PER_JOINT_PREFIXES = ('motor.', 'observer.', 'sensors.', 'model_noise.', 'limits
 PER_JOINT_NAMES = ('io.current_source', 'io.effort_scale', 'simulator.drive',
                    'simulator.current_loop_time_constant', 'simulator.velocity_loop_bandwidth',
                    'simulator.max_current', 'simulator.seed', 'simulator.disturbance_std',
-                   'simulator.disturbance_bandwidth')
+                   'simulator.disturbance_bandwidth', 'simulator.stamp_jitter')
 
 
 def per_joint(name: str) -> bool:

@@ -494,13 +494,31 @@ class SimulationResult:
 
 @dataclass
 class PlantRun:
-    """A simulated plant: sample times [s], states, inputs, truth and measured signals."""
+    """A simulated plant: sample times [s], states, inputs, truth and measured signals.
+
+    stamps [s]: the times a driver stamps the samples with (t, unless the scenario's
+    stamp_jitter moves them).
+    """
 
     t: np.ndarray
     X: np.ndarray
     U: np.ndarray
     true: Dict[str, np.ndarray]
     measured: Dict[str, np.ndarray]
+    stamps: Optional[np.ndarray] = None
+
+    def __post_init__(self):
+        """Stamp the samples at their times when no stamps are given."""
+        if self.stamps is None:
+            self.stamps = self.t
+
+
+def stamp_jitter(t: np.ndarray, std: float, dt: float, seed) -> np.ndarray:
+    """Return stamps t + jitter: Gaussian of std [s], clipped to +-0.45 dt (stay in order)."""
+    if std <= 0:
+        return t
+    rng = np.random.default_rng([*np.atleast_1d(seed).tolist(), 104729])
+    return t + np.clip(rng.normal(0.0, std, len(t)), -0.45 * dt, 0.45 * dt)
 
 
 @dataclass(frozen=True)
@@ -508,7 +526,8 @@ class Scenario:
     """Everything a simulated run needs besides the observer: plant, drive, load, sensors.
 
     x0: the plant's initial state; inputs: the voltage profiles by input name (voltage
-    drive); load: the load torque profile [N*m]; disturbance: a broadband torque on top.
+    drive); load: the load torque profile [N*m]; disturbance: a broadband torque on top;
+    stamp_jitter [s]: the std of the stamps' jitter (:func:`stamp_jitter`).
     """
 
     plant: Plant
@@ -518,6 +537,7 @@ class Scenario:
     sensors: SensorModel = field(default_factory=SensorModel)
     drive: Drive = field(default_factory=Drive)
     disturbance: Disturbance = field(default_factory=Disturbance)
+    stamp_jitter: float = 0.0
 
 
 def sample_times(duration: float, dt: float) -> np.ndarray:
@@ -587,7 +607,7 @@ def run_plant(scenario: Scenario, duration: float, dt: float, seed=None) -> Plan
         if sc.disturbance.std > 0:
             true['disturbance_torque'] = disturbance
     true['load_torque'] = np.asarray(sc.load(t), dtype=float) * np.ones(len(t))
-    return PlantRun(t, X, U, true, measured)
+    return PlantRun(t, X, U, true, measured, stamp_jitter(t, sc.stamp_jitter, dt, seed))
 
 
 def simulate(design: ObserverDesign, scenario: Scenario, duration: float, dt: float,

@@ -155,6 +155,8 @@ class SimulatorNode(Node):
         self._names = [sj.joint for sj in self.joints]
         self._effort = any(sj.effort for sj in self.joints)
         self._dt = 1.0 / cfg['simulator.rate']
+        self._jitter = cfg['simulator.stamp_jitter']
+        self._jitter_rng = np.random.default_rng([cfg['simulator.seed'], 104729])
         self._speed = cfg['simulator.speed']
         self._duration = cfg['simulator.duration']
         self._clock_pub = None
@@ -247,9 +249,12 @@ class SimulatorNode(Node):
 
     def _publish(self, t: float) -> None:
         ns = self._origin_ns + int(round(t * NS))
-        stamp = to_stamp(ns)
         if self._clock_pub is not None:
-            self._clock_pub.publish(ClockMsg(clock=stamp))
+            self._clock_pub.publish(ClockMsg(clock=to_stamp(ns)))
+        if self._jitter > 0 and ns:  # the driver stamps when it reads: the stamp moves
+            ns += int(round(float(np.clip(self._jitter_rng.normal(0.0, self._jitter),
+                                          -0.45 * self._dt, 0.45 * self._dt)) * NS))
+        stamp = to_stamp(ns)
         samples = [sj.sample(self._k, t, self._dt) for sj in self.joints]
         if ns == 0:
             # a zero stamp means "not stamped" in ROS (the observer then takes the receive
