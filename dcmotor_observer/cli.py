@@ -147,14 +147,52 @@ def _tune(args) -> int:
         paramfile.validate(params)  # a wrong name is named before any joint is printed
     except ValueError as e:
         raise ValueError(f'{path}: {e}') from e
+    if args.write:
+        _check_out_file(args.write, '--write')
     if args.joint is not None or not is_multi(params):
-        return _tune_one(load_config(path, args.node, joint=args.joint), args)
+        cfgs = {args.joint: load_config(path, args.node, joint=args.joint)}
+    else:
+        cfgs = {j: load_config(path, args.node, joint=j) for j in joints_of(params)}
     codes = []  # every joint of a many-joint file, one after the other
-    for joint in joints_of(params):
-        if not args.json:
+    for joint, cfg in cfgs.items():
+        if not args.json and len(cfgs) > 1:
             print(f'== joint {joint}')
-        codes.append(_tune_one(load_config(path, args.node, joint=joint), args))
+        codes.append(_tune_one(cfg, args))
+    if args.write:
+        _write_tuned(path, params, cfgs, args.write)
+        if not args.json:
+            print(f'{"written":>22}: {args.write} (the tuned gains, their metric and '
+                  'fingerprint: it loads without tuning)')
     return max(codes)
+
+
+def _check_out_file(path: str, flag: str) -> None:
+    """Refuse an output file that cannot be written, before any work."""
+    if os.path.isdir(path):
+        raise ValueError(f'{flag}: {path!r} is a folder; give a file name')
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.exists(folder) and not os.path.isdir(folder):
+        raise ValueError(f'{flag}: {folder!r} is not a folder')
+
+
+def _write_tuned(path: str, params: dict, cfgs: dict, out: str) -> None:
+    """Write the parameter file with each tuned joint's observer.tuned_* values."""
+    from . import paramfile
+    from .config import tuned_values
+    values = dict(params)
+    multi = bool(params.get('io.joint_names'))
+    for joint, cfg in cfgs.items():
+        if cfg['observer.tuning'] not in ('auto', 'max_rate'):
+            continue
+        prefix = f'{joint}.' if multi else ''
+        for k, v in tuned_values(cfg.design, cfg.values).items():
+            values[prefix + k] = v
+    text = paramfile.dump_values(dict(sorted(values.items())),
+                                 header=f'Written by tune --write from {os.path.abspath(path)}')
+    paramfile.load_text(text, 'observer', out)  # reads back
+    os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
+    with open(out, 'w', encoding='utf-8') as f:
+        f.write(text)
 
 
 def _tune_one(cfg, args) -> int:
@@ -345,6 +383,8 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument('--node', default='observer', help='node section to read besides /**')
     t.add_argument('--joint', help='the joint of a many-joint file (default: each in turn)')
     t.add_argument('--json', action='store_true')
+    t.add_argument('--write', metavar='FILE', help='also write the file with the tuned gains '
+                   '(observer.tuned_*), which then loads without tuning')
     t.set_defaults(func=_tune)
     a = sub.add_parser('analyze', help='certificate of any square matrix')
     a.add_argument('--matrix', required=True, help="JSON, e.g. '[[-1, 20], [0, -2]]'")

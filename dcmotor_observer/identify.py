@@ -523,11 +523,11 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
 
     moving = _moving(d)
     seg = int(round(LOAD_SEGMENT / d.dt))
-    steps = list(range(seg, d.train.stop - seg // 2, seg)) if \
-        os.environ.get('DCMOTOR_SEGMENTS', '1') == '1' else []
+    train_steps = list(range(seg, d.train.stop - seg // 2, seg))
 
-    def design(pr, part):
+    def design(pr, part, steps=None):
         """Return the filtered outputs and, per output, the filtered regressors (N x p)."""
+        steps = train_steps if steps is None else steps
         Yf, Uf = pr.filters(Y[part], regress[part])
         X = [Uf[:, i, :] for i in range(Yf.shape[1])]
         if steps:  # the load's steps (a load that changes): offsets from these samples on
@@ -535,14 +535,14 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
             X = [np.hstack([Xi, S[:, i, :]]) for i, Xi in enumerate(X)]
         return Yf, X
 
-    def solve(x, part):
+    def solve(x, part, steps=None):
         try:
             pr = model(x)
         except (np.linalg.LinAlgError, ValueError):
             return None
         if not pr.rho < 1.0:
             return None
-        Yf, X = design(pr, part)
+        Yf, X = design(pr, part, steps)
         k0 = d.burn if part.start == 0 else min(d.burn, len(Yf) // 4)
         keep = np.flatnonzero(moving[part][k0:]) + k0
         y0, y1 = Yf[keep, 0], Yf[keep, 1]
@@ -617,6 +617,21 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
            'qw': 10.0 ** x[2], 'qv': 10.0 ** x[3], 'rv': 10.0 ** x[4]}
     stds = {'c': c * ln10 * float(x_std[0]), 'b': (b + B_FLOOR) * ln10 * float(x_std[1]),
             'f+': full_std['f+'], 'f-': full_std['f-']}
+    # honest uncertainty: (c, b) and the friction fitted again on the held-out part alone
+    # (the noise kept); beyond what the curvature says, their difference is what the model
+    # leaves out (a load that changes inside a segment, the feedback of a velocity loop)
+    test_steps = list(range(seg, len(range(*d.test.indices(len(d.t)))) - seg // 2, seg))
+    again = _refit_held_out(lambda z: solve(np.concatenate([z, x[2:]]), d.test, test_steps),
+                            x[:2])
+    if again is not None:
+        z, p_t = again
+        values_t = {'c': 10.0 ** z[0], 'b': max(10.0 ** z[1] - B_FLOOR, 0.0)}
+        for name, v_t in zip([n for n, u_ in zip(names, use) if u_], p_t):
+            values_t[name] = float(v_t)
+        for name, v_t in values_t.items():
+            if name in stds and math.isfinite(stds[name]) and math.isfinite(out[name]):
+                stds[name] = math.hypot(stds[name], (v_t - out[name]) / math.sqrt(2.0))
+        result.quality['held_out_K/J_change [%]'] = 100.0 * (values_t['c'] / c - 1.0)
     # held out: the predictor runs through the fit part into the held-out part, whose
     # innovations (moving samples) are judged against their predicted size
     Yf, X = design(pr, slice(0, d.test.stop))
@@ -625,6 +640,22 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
         result.quality['mechanics_position_innovation_ratio_held_out'] = float(
             np.sqrt(np.mean(r_t ** 2) / pr.S[0, 0]))
     return {'values': out, 'std': stds}
+
+
+def _refit_held_out(solve_part, z0: np.ndarray):
+    """Return (z, linear weights) of the mechanics fitted again on another part, or None."""
+    def objective(z):
+        out = solve_part(z)
+        if out is None:
+            return 1e300
+        pr, _, r, _ = out
+        v = _nll(r, pr.S)
+        return v if math.isfinite(v) else 1e300
+    res = minimize(objective, z0, method='L-BFGS-B', options={'maxiter': 30, 'eps': 1e-5})
+    if not res.fun < 1e299:
+        return None
+    out = solve_part(res.x)
+    return (res.x, out[1]) if out is not None else None
 
 
 def _varying_first_order(a: np.ndarray, b: np.ndarray, x0: float = 0.0) -> np.ndarray:

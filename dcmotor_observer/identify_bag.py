@@ -32,14 +32,15 @@ import os
 from typing import Dict, List, Optional
 
 from . import paramfile
-from .config import build, build_joints
+from .config import build, build_joints, tuned_values
 from .identify import identify
 from .joints import is_multi, joints_of
 from .replay import params_for, read_samples
 from .schema import SCHEMA
 
 GAINS = ('observer.gains', 'observer.gain_matrix', 'observer.velocity_gain',
-         'observer.load_gain')
+         'observer.load_gain', 'observer.tuned_gains', 'observer.tuned_metric',
+         'observer.tuned_fingerprint')
 COMMENTED = {'J': 'motor.inertia', 'Bv/J': 'motor.viscous_friction',
              'Fc+/J': 'motor.coulomb_friction_positive',
              'Fc-/J': 'motor.coulomb_friction_negative', 'R': 'motor.armature_resistance',
@@ -169,6 +170,10 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
         if not cert.contracting:
             raise ValueError(f'identify: the identified design{f" of joint {j}" if j else ""}'
                              f' does not contract ({cert.reason}); nothing was written')
+    for j, cfg in cfgs.items():  # the gains travel with the file: it loads without tuning
+        prefix = f'{j}.' if multi else ''
+        for k, v in tuned_values(cfg.design, cfg.values).items():
+            values[prefix + k] = v
     not_identified = list(dict.fromkeys(n for r, _ in results.values() for n in r.not_identified))
     header = (f'Written by identify from {os.path.abspath(bag)}\n'
               f'seed: {used}\n'
