@@ -44,17 +44,17 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', '94')
-os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
 
+from dcmotor_observer.entry import bound_threads  # noqa: E402 (before numpy loads)
+bound_threads()
+import numpy as np  # noqa: E402, I100, I201
 from live import cpu_seconds  # noqa: E402, I100, I202 (utime + stime, from /proc)
 
 JOINTS = 6
@@ -171,7 +171,7 @@ def _start(cmd):
 def run_setup(name: str, observer_files, sim_file: str, duration: float, counter: Counter,
               startup: float) -> dict:
     """Run one set-up; return CPU per sample [us] and the estimates counted."""
-    obs = [_start(['dcmotor_observer.nodes.observer_node', '--executor', 'events',
+    obs = [_start(['dcmotor_observer.entry', 'observer', '--executor', 'events',
                    '--ros-args', '--params-file', f, '-r', f'__node:=observer_{i}'])
            for i, f in enumerate(observer_files)]
     sim = None

@@ -45,11 +45,8 @@ import subprocess
 import sys
 import time
 
-import numpy as np
-
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', '93')
-os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -57,6 +54,9 @@ CONFIG = os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml')
 HELD = ('armature_current', 'armature_voltage')
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 sys.path.insert(0, ROOT)  # the roles import the package from this checkout
+from dcmotor_observer.entry import bound_threads  # noqa: E402 (before numpy loads)
+bound_threads()
+import numpy as np  # noqa: E402, I100, I201
 # the nodes under test: the relay, the observer as configured (estimate, velocity and
 # estimate/armature_current: three publishes a sample), and the observer publishing only
 # its stamped estimate (one publish a sample, as the relay)
@@ -208,7 +208,7 @@ def one_run(dut: str, executor: str, rate: float, duration: float,
     if dut == 'relay':
         cmd, topic = me + ['relay', '--executor', executor], 'relayed'
     else:
-        cmd = [sys.executable, '-m', 'dcmotor_observer.nodes.observer_node', '--executor',
+        cmd = [sys.executable, '-m', 'dcmotor_observer.entry', 'observer', '--executor',
                executor, '--ros-args', '--params-file', CONFIG] + DUTS[dut]
         topic = 'estimate'
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))

@@ -75,7 +75,7 @@ def write_bag(config: str, seconds: float, path: str, start_ns: int = START) -> 
     voltages = [n for n in cfg.plant().input_names if n in run.measured]
     currents = [n for n in ('armature_current', 'field_current') if n in run.measured]
     scalars = voltages + [n for n in currents if not (effort and n == 'armature_current')]
-    ns_all = start_ns + np.array([int(round(tk * 1e9)) for tk in run.t], dtype=np.int64)
+    ns_all = start_ns + np.array([int(round(tk * 1e9)) for tk in run.stamps], dtype=np.int64)
     with BagWriter(path, custom) as w:
         for a in range(0, len(run.t), BLOCK):
             b = min(len(run.t), a + BLOCK)

@@ -71,14 +71,15 @@ import tempfile
 import time
 from typing import Dict, List, Optional
 
-os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, HERE)
+from dcmotor_observer.entry import bound_threads  # noqa: E402 (before numpy loads)
+bound_threads()
 
-import numpy as np  # noqa: E402
+import numpy as np  # noqa: E402, I100
 import peers  # noqa: E402
 from scipy.linalg import expm  # noqa: E402
 
@@ -654,6 +655,117 @@ def speed(quick: bool) -> dict:
     return out
 
 
+def tuning_speed(quick: bool) -> dict:
+    """Return the tuning and start-up costs a user waits for, measured here.
+
+    Per joint of every shipped config, the CPU seconds of building its observer with the
+    tuner (stored gains removed) and with its gains stored in the file (tune --write);
+    identify of a servo bag (wall), and replay of a second bag with the identified file
+    in a fresh process (wall, start-up and the stored gains' re-check included).
+    """
+    import glob
+    import statistics
+    import subprocess
+    from dcmotor_observer import paramfile
+    from dcmotor_observer.config import build_joints, tuned_values
+    from dcmotor_observer.record import record
+    from dcmotor_observer.tuning import _CACHE as tuning_cache
+    rounds = 1 if quick else 3
+    per_config = {}
+    # the process's first tuning imports what the tuner needs (scipy.optimize): not timed
+    warm = paramfile.load(os.path.join(ROOT, 'config', 'small_servo.yaml'), 'observer')
+    build_joints({k: v for k, v in warm.items() if '.tuned_' not in k}, strict=False)
+    for path in sorted(glob.glob(os.path.join(ROOT, 'config', '*.yaml'))):
+        params = paramfile.load(path, 'observer')
+        cold = {k: v for k, v in params.items() if '.tuned_' not in k and
+                not k.startswith('observer.tuned_')}
+        times = []
+        for _ in range(rounds):
+            tuning_cache.clear()  # each round tunes (the cache serves a process's repeats)
+            t0 = time.process_time()
+            cfgs = build_joints(cold, strict=False)
+            times.append((time.process_time() - t0) / len(cfgs))
+        auto = []
+        forced = dict(cold, **{k: 'auto' for k in cold
+                               if k == 'observer.tuning' or k.endswith('.observer.tuning')})
+        forced.setdefault('observer.tuning', 'auto')
+        for _ in range(rounds):
+            tuning_cache.clear()
+            t0 = time.process_time()
+            try:
+                build_joints(forced, strict=False)
+            except ValueError:  # auto cannot certify this model in its norm: not timed
+                auto = [math.nan]
+                break
+            auto.append((time.process_time() - t0) / len(cfgs))
+        stored = dict(cold)
+        multi = len(cfgs) > 1
+        for joint, c in cfgs.items():
+            for k, v in tuned_values(c.design, c.values).items():
+                stored[f'{joint}.{k}' if multi else k] = v
+        warm = []
+        for _ in range(rounds):
+            tuning_cache.clear()
+            t0 = time.process_time()
+            build_joints(stored, strict=False)
+            warm.append((time.process_time() - t0) / len(cfgs))
+        per_config[os.path.basename(path)] = {
+            'joints': len(cfgs), 'tuning': next(iter(cfgs.values()))['observer.tuning'],
+            'build, tuned [s CPU/joint]': statistics.median(times),
+            'build, auto tuning [s CPU/joint]': statistics.median(auto),
+            'build, stored gains [s CPU/joint]': statistics.median(warm)}
+    out = {'configs': per_config}
+    seconds = 5.0 if quick else 20.0
+    servo = os.path.join(ROOT, 'config', 'small_servo.yaml')
+    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
+    with tempfile.TemporaryDirectory() as tmp:
+        train, test = os.path.join(tmp, 'train'), os.path.join(tmp, 'test')
+        record(servo, seconds, train)
+        record(servo, seconds, test)
+        ident = os.path.join(tmp, 'servo.yaml')
+
+        def cli(*args):
+            t0 = time.perf_counter()
+            r = subprocess.run([sys.executable, '-m', 'dcmotor_observer', *args], env=env,
+                               capture_output=True, text=True)
+            if r.returncode != 0:
+                raise RuntimeError(f'{args[0]} failed: {r.stderr[-2000:]}')
+            return time.perf_counter() - t0
+        out['identify [s wall]'] = cli('identify', train, '--config', servo, '--out', ident)
+        out['replay, fresh process, identified file [s wall]'] = cli(
+            'replay', test, '--config', ident, '--out', os.path.join(tmp, 'r'), '--no-plots')
+        out['bag [s]'] = seconds
+    return out
+
+
+def tuning_markdown(t: dict) -> list:
+    """Return the lines of the tuning and start-up section."""
+    lines = ['', '## Tuning and start-up', '',
+             f'CPU seconds per joint of building the observer of each shipped config '
+             f'(`build_joints`, median of {"1 run" if t.get("quick") else "3 runs"}): as '
+             'shipped with no stored gains (its own tuning), with observer.tuning: auto (the '
+             'certified noise-optimal search), and with the gains stored in the file (`tune '
+             'FILE --write FILE`, `identify`: the certificate is re-checked, not searched).',
+             '', '| config | joints | tuning | as shipped [s CPU/joint] | auto [s CPU/joint] | '
+             'stored gains [s CPU/joint] |', '|---|---|---|---|---|---|']
+    for name, r in t['configs'].items():
+        lines.append(f'| {name} | {r["joints"]} | {r["tuning"]} | '
+                     f'{r["build, tuned [s CPU/joint]"]:.3g} | '
+                     f'{_num(r["build, auto tuning [s CPU/joint]"])} | '
+                     f'{r["build, stored gains [s CPU/joint]"]:.3g} |')
+    tuned = [r['build, auto tuning [s CPU/joint]'] for r in t['configs'].values()
+             if math.isfinite(r['build, auto tuning [s CPU/joint]'])]
+    lines += ['', f'Median over the configs, auto: {float(np.median(tuned)):.3g} s CPU per '
+              f'joint; the slowest {max(tuned):.3g} s (-: auto cannot certify that model in '
+              'its norm, e.g. the spectral norm of the sensorless field motor).', '',
+              f'On a {t["bag [s]"]:g} s 1 kHz servo bag (`record config/small_servo.yaml`): '
+              f'`identify` {t["identify [s wall]"]:.3g} s wall; `replay` of a second such bag '
+              'with the identified file, in a fresh process (import, start-up, the stored '
+              'gains, estimate, write): '
+              f'{t["replay, fresh process, identified file [s wall]"]:.3g} s wall.']
+    return lines
+
+
 def _fmt(x):
     if isinstance(x, float):
         return f'{x:.3g}'
@@ -806,8 +918,10 @@ def markdown(acc: list, spd: dict, quick: bool, seconds: float,
     lines += ['', '## Speed', '', 'Measured side by side in one process (step, filterpy, '
               'batch; replay on one 60 s bag).', '', '| quantity | value |', '|---|---|']
     for k, v in spd.items():
-        if k not in ('live', 'joints', 'replay_speed'):
+        if k not in ('live', 'joints', 'replay_speed', 'tuning'):
             lines.append(f'| {k} | {_fmt(v)} |')
+    if 'tuning' in spd:
+        lines += tuning_markdown(spd['tuning'])
     if 'live' in spd:
         from live import table as live_table
         lines += ['', '## Live node', '', 'Three processes per run: source -> node -> sink '
@@ -873,6 +987,8 @@ def main(argv=None) -> int:
         return 2
     load['after the accuracy part'] = os.getloadavg()[0]
     spd = {} if args.no_speed else speed(args.quick)
+    if not args.no_speed:
+        spd['tuning'] = {**tuning_speed(args.quick), 'quick': args.quick}
     seconds = time.perf_counter() - t0
     load['after the speed part'] = os.getloadavg()[0]
     if not args.no_live:

@@ -32,9 +32,11 @@ import sys
 import time
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from dcmotor_observer.entry import bound_threads  # noqa: E402 (before numpy loads)
+bound_threads()
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402, I100
 import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
@@ -66,11 +68,11 @@ def main(argv=None) -> int:
     node.create_subscription(DiagnosticArray, '/diagnostics',
                              lambda m: last.update({'status': m.status[0]}), 10)
     base = [sys.executable, '-m']
-    obs = subprocess.Popen(base + ['dcmotor_observer.nodes.observer_node', '--executor',
+    obs = subprocess.Popen(base + ['dcmotor_observer.entry', 'observer', '--executor',
                                    args.executor, '--ros-args', '--params-file', CONFIG],
                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     time.sleep(3.0)
-    sim = subprocess.Popen(base + ['dcmotor_observer.nodes.simulator_node', '--ros-args',
+    sim = subprocess.Popen(base + ['dcmotor_observer.entry', 'simulator', '--ros-args',
                                    '--params-file', CONFIG, '-p',
                                    f'simulator.duration:={args.duration}', '-p',
                                    f'simulator.rate:={args.rate}'],

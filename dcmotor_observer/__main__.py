@@ -16,6 +16,6 @@
 
 import sys
 
-from .cli import main
+from .entry import cli
 
-sys.exit(main())
+sys.exit(cli())

@@ -171,6 +171,18 @@ def tuned_values(design: ObserverDesign, values: Dict[str, Any]) -> Dict[str, An
             'observer.tuned_fingerprint': fingerprint(values)}
 
 
+def runs_tuner(values: Dict[str, Any]) -> bool:
+    """Return whether building these validated values runs the tuner (not instant).
+
+    auto and max_rate tune unless observer.tuned_gains hold for these values (their
+    fingerprint matches; the metric's re-check at build is one eigenvalue problem).
+    """
+    if values['observer.tuning'] not in ('auto', 'max_rate'):
+        return False
+    return not values['observer.tuned_gains'] or \
+        values['observer.tuned_fingerprint'] != fingerprint(values)
+
+
 def design_from(values: Dict[str, Any], motor: MotorParameters, sensors: SensorModel,
                 noise: ModelNoise, warnings: list) -> ObserverDesign:
     """Return the observer design from validated values (runs the tuner for auto, max_rate).

@@ -237,7 +237,7 @@ class Clock:
         self.origin, self.count, self.stamp = None, 0, None
 
     def periods(self, dt, xp=math):
-        """Return the whole periods (>= 1) nearest to stamp steps dt [s] (floats or arrays)."""
+        """Return the number of sample periods, at least 1, nearest to stamp steps dt [s]."""
         k = xp.floor(dt / self.period + 0.5)
         return xp.maximum(k, 1) if xp is np else max(k, 1)
 

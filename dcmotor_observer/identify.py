@@ -48,7 +48,6 @@ least-squares covariance and the likelihood's curvature) says which are poorly e
 
 from dataclasses import dataclass, field
 import math
-import os
 from typing import Dict, List, Optional, Tuple
 import warnings
 
@@ -267,8 +266,11 @@ class _Predictor:
         return Uf
 
     def _tf(self, b: np.ndarray, c: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """Return (num, den) of c^T (zI - F)^-1 b (SISO): den = det(zI - F), and num =
-        det(zI - F + b c^T) - det(zI - F) by the matrix determinant lemma."""
+        """Return (num, den) of the SISO transfer function c^T (zI - F)^-1 b.
+
+        den = det(zI - F), and num = det(zI - F + b c^T) - det(zI - F) by the matrix
+        determinant lemma.
+        """
         key = (b.tobytes(), c.tobytes())
         if key not in self._tfs:
             den = self._den if self._den is not None else np.real(np.poly(self.F))
@@ -496,28 +498,10 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
     v_scale = max(float(np.std(v_m)), 1e-12)
     tr = d.train
 
-    coloured = os.environ.get('DCMOTOR_COLOURED', '0') == '1'
-    walk = os.environ.get('DCMOTOR_LOADWALK', '0') == '1'
-    if coloured or walk:
-        C = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]])
-        B = np.array([[0.0], [1.0], [0.0], [0.0]])
-
     # searched in decades: x = log10 of (c, b + B_FLOOR, q_w, q_v, r_v)
     def model(x):
         c, b = 10.0 ** x[0], max(10.0 ** x[1] - B_FLOOR, 0.0)
         qw, qv, rv = 10.0 ** x[2], 10.0 ** x[3], 10.0 ** x[4]
-        if walk:  # a load that changes: a random walk (tau' = noise), omega' -= tau
-            qd = 10.0 ** x[5]
-            A = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, -b, c, -1.0], [0.0, 0.0, 0.0, 0.0],
-                          [0.0, 0.0, 0.0, 0.0]])
-            return _Predictor(A, B, C, np.diag([0.0, qw, qv, qd]), np.diag([d.R_theta, rv]),
-                              d.dt)
-        if coloured:
-            lam, qd = 10.0 ** x[5], 10.0 ** x[6]
-            A = np.array([[0.0, 1.0, 0.0, 0.0], [0.0, -b, c, 1.0], [0.0, 0.0, 0.0, 0.0],
-                          [0.0, 0.0, 0.0, -lam]])
-            return _Predictor(A, B, C, np.diag([0.0, qw, qv, qd]), np.diag([d.R_theta, rv]),
-                              d.dt)
         A = np.array([[0.0, 1.0, 0.0], [0.0, -b, c], [0.0, 0.0, 0.0]])
         return _Predictor(A, B, C, np.diag([0.0, qw, qv]), np.diag([d.R_theta, rv]), d.dt)
 
@@ -584,10 +568,8 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
     # c0 is only a rough guess (least squares on noisy data is biased): first a grid over
     # (c, b) with the noise at its rough level, then a quasi-Newton search of everything
     # from the best grid point
-    extra = [qw0 - 1.0] if walk else [math.log10(2 * math.pi * 30.0), qw0 + 3.0] \
-        if coloured else []
     grid = [np.array([math.log10(c0) + k * math.log10(2.0), math.log10(b0 + B_FLOOR),
-                      qw0, qv0, rv0] + extra)
+                      qw0, qv0, rv0])
             for k in range(-3, 9) for b0 in (0.0, 0.3, 3.0, 30.0)]
     ranked = sorted(grid, key=objective)[:1]
     runs = [minimize(objective, x0, method='L-BFGS-B',
@@ -873,7 +855,7 @@ def _observer_noise(d: _Data, structure: str, c: float, b: float,
 
     best = minimize(objective, x0, method='L-BFGS-B', options={'maxiter': 80, 'eps': 1e-5})
     x = best.x
-    if len(outputs) > 1 and os.environ.get('DCMOTOR_PEM', '1') == '1':
+    if len(outputs) > 1:
         # the position's one-step prediction error decides how far the current is trusted
         fixed = len(x) - 1  # the position noise stays as the likelihood found it
 

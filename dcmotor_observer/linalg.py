@@ -88,8 +88,9 @@ def _expm_one(A: np.ndarray) -> np.ndarray:
     s = max(0, int(math.ceil(math.log2(norm / _THETA13))))
     U, V = _pade(A / 2.0 ** s, 13)
     E = np.linalg.solve(V - U, V + U)
-    for _ in range(s):
-        E = E @ E
+    with np.errstate(over='ignore', invalid='ignore'):  # exp beyond the floats: inf, nan
+        for _ in range(s):
+            E = E @ E
     return E
 
 
@@ -112,8 +113,9 @@ def _expm_stack(A: np.ndarray) -> np.ndarray:
             continue
         sel = np.flatnonzero(s == k)
         Ek = E[sel]
-        for _ in range(int(k)):
-            Ek = Ek @ Ek
+        with np.errstate(over='ignore', invalid='ignore'):
+            for _ in range(int(k)):
+                Ek = Ek @ Ek
         E[sel] = Ek
     out[ok] = E
     return out

@@ -8,4 +8,4 @@ bash "$ROOT/scripts/setup_venv.sh"
 # DDS discovery stays on this machine unless you chose otherwise
 export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
 export OPENBLAS_NUM_THREADS=${OPENBLAS_NUM_THREADS:-1}
-exec "$ROOT/.venv/bin/python" -m dcmotor_observer.nodes.demo "$@"
+exec "$ROOT/.venv/bin/python" -m dcmotor_observer.entry demo "$@"

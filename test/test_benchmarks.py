@@ -65,9 +65,9 @@ def test_benchmarks_quick_mode_writes_a_full_report(tmp_path):
     for name in SCENARIOS:
         row = next(line for line in results if line.startswith(f'| {name}'))
         cells = [c.strip() for c in row.strip('|').split('|')]
-        # scenario, package, predicted, peak, paper, 5 peers (the motor-kf twice)
-        assert len(cells) == 10, row
-        scored = [1, 4, 8, 9] if name == 'field, sensorless' else [1, 4, 5, 6, 7, 8, 9]
+        # scenario, package, predicted, peak, paper, 6 peers (the ca-kf and motor-kf twice)
+        assert len(cells) == 11, row
+        scored = [1, 4, 9, 10] if name == 'field, sensorless' else [1, 4, 5, 6, 7, 8, 9, 10]
         assert all(re.fullmatch(r'[-+0-9.e]+ / [-+0-9.e]+', cells[k]) for k in scored), row
         assert all(math.isfinite(float(c)) and float(c) > 0 for c in cells[2:4]), row
         assert any(line.startswith(f'| {name}') for line in verdict)
@@ -81,7 +81,7 @@ def test_benchmarks_quick_mode_writes_a_full_report(tmp_path):
             assert any('| fd+lowpass | cutoff' in line for line in tuned), tuned
             assert any('| ca-kf | q ' in line for line in tuned), tuned
         else:
-            assert cells[5:8] == ['n/a'] * 3, row
+            assert cells[5:9] == ['n/a'] * 4, row
     assert 'filterpy / batch' in text
     # the live part ran three processes per node and filled its rows from real runs
     live = text[text.index('## Live node'):]

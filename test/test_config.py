@@ -165,7 +165,7 @@ def test_file_errors_name_the_file(tmp_path):
 
 def test_every_parameter_has_a_unit_or_is_unitless_by_kind_and_a_description():
     unitless = ('max_peak', 'speed', 'player.rate', 'residual_ratio', 'outlier_threshold',
-                'outlier_probability')
+                'outlier_probability', 'correlation', 'consistency_ratio')
     for spec in SCHEMA.values():
         assert spec.description
         if spec.type is float and not spec.name.endswith(unitless):

@@ -45,14 +45,17 @@ def _close(e, true, rel):
 
 
 def test_a_servo_with_friction_and_noisy_current_without_voltage():
-    """The measured-servo case: K/J and the direction-dependent Coulomb friction come out
-    within a few per cent (tolerances: 8 % and 12 %); J follows from the seed's K."""
+    """The measured-servo case (one way only, as the recorded drives): K/J and the
+    forward Coulomb friction come out within a few per cent (tolerances: 8 % and 12 %); the
+    backward friction is not seen, said so, and set to the forward one; J follows from the
+    seed's K."""
     s, m = _samples('small_servo.yaml', 16.0, simulator__load__amplitude=0.0)
     r = identify(s, m)
     e = r.estimates
     _close(e['K/J'], m.K / m.J, 0.08)
     _close(e['Fc+/J'], m.Fc_pos / m.J, 0.12)
-    _close(e['Fc-/J'], m.Fc_neg / m.J, 0.12)
+    assert e['Fc-/J'].value == e['Fc+/J'].value
+    assert any('hardly turned backward' in w for w in r.warnings), r.warnings
     _close(e['J'], m.J, 0.08)
     assert e['encoder quantum'].value == pytest.approx(2 * math.pi / 10000, rel=1e-6)
     assert 0.4 < e['current noise'].value < 0.6

@@ -212,7 +212,7 @@ def test_the_demo_of_the_sensorless_field_motor_matches_every_estimate(ros, tmp_
     old = tmp_path / 'out' / 'demo.png'
     old.parent.mkdir()
     old.write_bytes(b'stale')
-    p = subprocess.run([sys.executable, '-m', 'dcmotor_observer.nodes.demo', '--config',
+    p = subprocess.run([sys.executable, '-m', 'dcmotor_observer.entry', 'demo', '--config',
                         'field_modelica', '--duration', '1.0', '--out', 'out'],
                        cwd=tmp_path, capture_output=True, text=True, timeout=240,
                        env=dict(os.environ))

@@ -280,6 +280,59 @@ def test_parameter_changes_through_the_real_services(ros):
         n.destroy_node()
 
 
+def test_a_runtime_retune_never_stops_the_estimate(ros):
+    """A new torque noise on the auto-tuned servo (the tuner runs, tens of ms): the old
+    gains estimate every sample until the certified new ones swap in; no gap in the
+    estimate's stamps; the tuned gains are written back (at start too). A retune the tuner
+    refuses is undone, with the reason."""
+    obs = ObserverNode(parameter_overrides=overrides('small_servo.yaml'))
+    sim = SimulatorNode(parameter_overrides=overrides('small_servo.yaml'))
+    lis = Listener()
+    client = Node('test_param_client')
+    for n in (obs, sim, lis, client):
+        ros.add_node(n)
+    _, set_atomic = _param_clients(client)
+    assert wait_for_service(set_atomic, ros)
+    assert spin_until(ros, lambda: len(lis.estimate) > 300, 20.0)
+    start_gains = obs.estimator.design.G.copy()
+    started = obs.get_parameter('observer.tuned_fingerprint').value
+    assert started and np.allclose(obs.get_parameter('observer.tuned_gains').value,
+                                   start_gains.ravel())
+    noise = obs.get_parameter('model_noise.torque_noise').value
+    n_before = len(lis.estimate_msgs)
+    r = call(set_atomic, SetParametersAtomically.Request(parameters=[
+        _msg('model_noise.torque_noise', 4 * noise)]), ros)
+    assert r.result.successful, r.result.reason
+    assert spin_until(ros, lambda: obs.last_retune is not None, 20.0)
+    done = obs.last_retune
+    assert done.outcome.startswith('applied'), done.outcome
+    assert done.samples >= 1  # estimated with the old gains while the tuner ran
+    assert not np.allclose(obs.estimator.design.G, start_gains)
+    assert spin_until(ros, lambda: len(lis.estimate_msgs) > n_before + done.samples + 50, 20.0)
+    ns = np.array([stamp_ns(m.header.stamp) for m in lis.estimate_msgs[n_before - 5:]])
+    assert np.max(np.diff(ns)) <= 2 * 1e6, np.diff(ns).max()  # 1 ms samples
+    # the tuned gains go back into the parameters: a dump starts without tuning
+    assert spin_until(ros, lambda: obs.get_parameter('observer.tuned_fingerprint').value not in
+                      (started, ''), 5.0)
+    assert np.allclose(obs.get_parameter('observer.tuned_gains').value,
+                       obs.estimator.design.G.ravel())
+    # a rate no sampled observer reaches: accepted as a value, refused by the tuner, undone
+    G = obs.estimator.design.G.copy()
+    r = call(set_atomic, SetParametersAtomically.Request(parameters=[
+        _msg('observer.min_rate', 1e6)]), ros)
+    assert r.result.successful, r.result.reason
+    assert spin_until(ros, lambda: obs.last_retune is not done, 20.0)
+    assert obs.last_retune.outcome.startswith('rejected'), obs.last_retune.outcome
+    assert 'observer.min_rate: 1000000.0 cannot be certified' in obs.last_retune.outcome
+    assert spin_until(ros, lambda: obs.get_parameter('observer.min_rate').value != 1e6, 5.0)
+    assert np.array_equal(obs.estimator.design.G, G)
+    obs.publish_diagnostics()
+    assert spin_until(ros, lambda: any(_diag_values(d).get('retune.last', '').startswith(
+        'rejected') for d in lis.diags), 5.0)
+    for n in (obs, sim, lis, client):
+        n.destroy_node()
+
+
 def test_diagnostics_certificate_rates_and_stale(ros):
     obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
     sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml',

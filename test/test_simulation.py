@@ -154,7 +154,7 @@ def test_velocity_drive_follows_its_reference_and_publishes_no_voltage():
     run = run_plant(cfg.scenario(), 3.0, 1e-3)
     assert 'armature_voltage' not in run.measured
     ref = cfg.profile('simulator.velocity')(run.t)
-    moving = np.abs(ref) > 20
+    moving = (np.abs(ref) > 20) & (run.t > 0.5)  # after the start from rest
     assert np.mean(np.abs(run.true['velocity'][moving] - ref[moving])) < 2.0
     i = run.true['armature_current']
     assert np.max(np.abs(i)) <= cfg['simulator.max_current'] + 1e-9

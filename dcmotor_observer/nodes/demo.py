@@ -14,7 +14,7 @@
 
 """The demo: simulator and observer as two processes, compared against the truth.
 
-``ros2 run dcmotor_observer demo`` (or ``python -m dcmotor_observer.nodes.demo``)
+``ros2 run dcmotor_observer demo`` (or ``python -m dcmotor_observer.entry demo``)
 starts the simulator and the observer node with one parameter file, listens
 to the simulator's truth and the observer's estimate, and after
 ``--duration`` seconds prints the velocity-estimate error and the
@@ -34,22 +34,19 @@ import sys
 import time
 from typing import Dict
 
-os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
 
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-import numpy as np  # noqa: E402
-import rclpy  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
-
-from .conversions import SENSOR_QOS, stamp_ns  # noqa: E402
-from .runner import make_executor  # noqa: E402
-from .. import paramfile  # noqa: E402
-from ..config import load_joints  # noqa: E402
-from ..errors import eigenvalues_text  # noqa: E402
-from ..paths import config_file  # noqa: E402
-from ..report import disturbance_report  # noqa: E402
+from .conversions import SENSOR_QOS, stamp_ns
+from .runner import make_executor
+from .. import paramfile
+from ..config import load_joints
+from ..errors import eigenvalues_text
+from ..paths import config_file
+from ..report import disturbance_report
 
 
 class Monitor(Node):
@@ -94,7 +91,7 @@ def _value(status, key: str) -> str:
 
 
 def _node_cmd(module: str, params_file: str, extra, executor: str):
-    return [sys.executable, '-m', f'dcmotor_observer.nodes.{module}', '--executor', executor,
+    return [sys.executable, '-m', 'dcmotor_observer.entry', module, '--executor', executor,
             '--ros-args', '--params-file', params_file] + sum((['-p', e] for e in extra), [])
 
 
@@ -155,17 +152,19 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
         config = joints_file(config, joints, out)
     configs = load_joints(config, 'observer')
     cfg = next(iter(configs.values()))
+    # before rclpy.init, so that this process and the nodes it starts inherit it
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rclpy.init()
     mon = Monitor()
     env = dict(os.environ)
     ex = make_executor(executor)
     ex.add_node(mon)
-    procs = [subprocess.Popen(_node_cmd('observer_node', config, [], executor), env=env)]
+    procs = [subprocess.Popen(_node_cmd('observer', config, [], executor), env=env)]
     # the observer first, so that it is listening when the first sample comes
     deadline = time.monotonic() + 60.0
     while time.monotonic() < deadline and mon.count_publishers('estimate') == 0:
         ex.spin_once(timeout_sec=0.05)
-    procs.append(subprocess.Popen(_node_cmd('simulator_node', config,
+    procs.append(subprocess.Popen(_node_cmd('simulator', config,
                                             [f'simulator.duration:={duration}',
                                              'simulator.wait_for_truth_subscriber:=true'],
                                             executor), env=env))

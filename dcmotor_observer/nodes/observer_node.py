@@ -44,11 +44,21 @@ Services:
 Every sample goes through :class:`dcmotor_observer.stream.SampleStream` and the
 :class:`~dcmotor_observer.estimator.Estimator`, the same code the offline replay runs.
 The node only translates messages and parameters.
+
+A parameter change that needs the tuner (observer.tuning auto or max_rate without stored
+gains that hold) is checked at once (values, ranges) and tuned on a worker thread: the
+old gains keep estimating every sample, and the new certified gains take over at the next
+sample once they are ready. A change the tuner cannot certify is undone (the parameters
+go back to their old values) and the reason is logged and shown in the diagnostics, which
+also say while a retune is in progress. The tuned gains are written back into
+observer.tuned_* (``ros2 param dump`` then gives a file that starts without tuning).
 """
 
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
 import functools
 import math
-from typing import Dict, List, Optional, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
@@ -63,13 +73,35 @@ from .conversions import certificate_values, estimate_joint_state, kv, LEVEL_NAM
     SENSOR_QOS, stamp_ns, values_of
 from .params import StartupError
 from .runner import main_for, StopFlag
-from ..config import build, Config, manual_gains_of
+from ..config import build, Config, manual_gains_of, runs_tuner, tuned_values
 from ..joints import joint_values, split_name
 from ..report import disturbance_report, inconsistency, noise_report, optimism
 from ..schema import NODES, per_joint, SCHEMA
 from ..stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
 NODE = NODES['observer']
+TUNED = ('observer.tuned_gains', 'observer.tuned_metric', 'observer.tuned_fingerprint')
+
+
+@dataclass
+class Retune:
+    """A parameter change being tuned off the executor, and what it replaces."""
+
+    generation: int
+    future: Future
+    names: Tuple[str, ...]     # the parameters changed
+    previous: Dict[str, Any]   # their values before the change (a rejection restores them)
+    samples: int = 0           # samples estimated with the old gains meanwhile
+    outcome: str = ''          # 'applied: ...' or 'rejected: ...'
+
+
+def _tune_joints(requests: Dict[str, Dict[str, Any]]) -> Dict[str, tuple]:
+    """Build and certify each joint's configuration (the worker thread's job)."""
+    out = {}
+    for joint, values in requests.items():
+        cfg = build(values, strict=False)
+        out[joint] = (cfg, cfg.design.certificate())
+    return out
 
 
 class Channel:
@@ -130,8 +162,13 @@ class ObserverNode(Node):
             self.channels[joint] = Channel(joint, cfg, cert, f'{joint}/' if self.multi else '')
         first = self.channels[self.joints[0]]
         self.stream, self.estimator = first.stream, first.stream.estimator  # one joint
-        self._pending: Optional[Tuple[dict, Dict[str, tuple]]] = None
+        self._pending: Optional[tuple] = None
         self.published = 0  # estimate messages
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='retune')
+        self.retune: Optional[Retune] = None      # in progress
+        self.last_retune: Optional[Retune] = None  # finished
+        self._generation = 0
+        self._undo: Optional[Dict[str, Any]] = None  # values a rejection is restoring
 
         qos = SENSOR_QOS
         # Held inputs are subscribed before the trigger: when both are pending, the
@@ -165,6 +202,7 @@ class ObserverNode(Node):
         self.create_timer(self._diag_period, self.publish_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._post_set_parameters)
+        self._write_back({j: c for j, c in configs.items() if runs_tuner(c.values)})
         for ch in self.channels.values():
             model = ch.cfg.design.model
             self.get_logger().info(
@@ -181,6 +219,8 @@ class ObserverNode(Node):
 
     # ----------------------------------------------------------------- inputs
     def _on_joint_state(self, msg: JointState) -> None:
+        if self.retune is not None and self.retune.future.done():
+            self._finish_retune()
         now = self.get_clock().now().nanoseconds
         ns = stamp_ns(msg.header.stamp)
         names, positions, efforts = msg.name, msg.position, msg.effort
@@ -197,6 +237,8 @@ class ObserverNode(Node):
             self._publish(out, ns or now)
 
     def _on_scalar(self, ch: Channel, name: str, msg: Float64) -> None:
+        if self.retune is not None and self.retune.future.done():
+            self._finish_retune()
         now = self.get_clock().now().nanoseconds
         ch.rx_counts[name] += 1
         ch.last_rx[name] = now * 1e-9
@@ -211,6 +253,8 @@ class ObserverNode(Node):
         for ch, _ in estimates:
             ch.published += 1
         self.published += 1
+        if self.retune is not None:
+            self.retune.samples += 1
         if not self.multi:
             ch, phys = estimates[0]
             cfg, out = ch.cfg, self._out
@@ -276,8 +320,13 @@ class ObserverNode(Node):
         of per-joint names are read-only (set them per joint). Switching observer.tuning
         to manual with no gains given keeps the gains in use (they are then written into
         observer.gains or observer.gain_matrix); any other tuning ignores stale manual
-        gains.
+        gains. A change that needs the tuner is accepted once its values are valid and
+        tuned off the executor (:meth:`_finish_retune` applies or undoes it).
         """
+        if self._undo is not None and all(
+                p.name in self._undo and p.value == self._undo[p.name].value for p in changes):
+            self._pending = ('undo', [p.name for p in changes])
+            return SetParametersResult(successful=True)
         values = dict(self._values)
         changed: Dict[Optional[str], List[str]] = {}
         for p in changes:
@@ -295,7 +344,7 @@ class ObserverNode(Node):
             values[p.name] = params.as_python(p, SCHEMA[base])
             changed.setdefault(joint, []).append(base)
         affected = self.joints if None in changed else tuple(changed)
-        fills, pending = {}, {}
+        fills, pending, deferred = {}, {}, {}
         for joint in affected:
             ch = self.channels[joint]
             key = f'{joint}.' if self.multi else ''
@@ -307,8 +356,13 @@ class ObserverNode(Node):
                 values.update(fill)
                 fills.update(fill)
             where = f'joint {joint}: ' if self.multi else ''
+            flat = joint_values(values, joint)
             try:
-                cfg = build(joint_values(values, joint), strict=False)
+                checked = build(flat, observer=False, strict=False)
+                if runs_tuner(checked.values):
+                    deferred[joint] = flat
+                    continue
+                cfg = build(flat, strict=False)
             except ValueError as e:
                 return SetParametersResult(successful=False, reason=f'rejected: {where}{e}')
             cert = cfg.design.certificate()
@@ -317,39 +371,128 @@ class ObserverNode(Node):
                     successful=False,
                     reason=f'rejected: {where}the observer would not contract: {cert.reason}')
             pending[joint] = (cfg, cert)
-        self._pending = (values, pending, fills)
+        previous = {p.name: self.get_parameter(p.name) for p in changes
+                    if self.has_parameter(p.name)}
+        self._pending = (values, pending, fills, deferred, previous)
         return SetParametersResult(successful=True)
 
     def _post_set_parameters(self, changes) -> None:
         """Apply an accepted change from the next sample on, keeping the estimate."""
         if self._pending is None:
             return
-        self._values, pending, fill = self._pending
+        if self._pending[0] == 'undo':
+            for name in self._pending[1]:
+                self._values[name] = self._undo.pop(name).value
+            if not self._undo:
+                self._undo = None
+            self._pending = None
+            return
+        self._values, pending, fill, deferred, previous = self._pending
         self._pending = None
+        names = [p.name for p in changes]
+        quiet = all(self._joint_of(n)[1] in TUNED for n in names)
         for joint, (cfg, cert) in pending.items():
             self.channels[joint].configure(cfg, cert)
-            self.get_logger().info(
-                f'parameters changed ({", ".join(p.name for p in changes)})'
-                f'{" for " + joint if self.multi else ""}: {cert.reason}')
+            if not quiet:
+                self.get_logger().info(f'parameters changed ({", ".join(names)})'
+                                       f'{" for " + joint if self.multi else ""}: '
+                                       f'{cert.reason}')
         for joint, (cfg, _) in pending.items():
             for w in cfg.warnings:
                 self.get_logger().warn(w)
+        if deferred:
+            self._start_retune(deferred, names, previous)
         if fill:  # show the gains manual tuning now uses (after this callback returns)
-            timer = None
+            self._set_later([Parameter(k, Parameter.Type.DOUBLE_ARRAY, v)
+                             for k, v in fill.items()])
 
-            def write_back():
-                timer.cancel()
-                self.destroy_timer(timer)
-                self.set_parameters([Parameter(k, Parameter.Type.DOUBLE_ARRAY, v)
-                                     for k, v in fill.items()])
-            timer = self.create_timer(0.0, write_back)
+    def _set_later(self, parameters: List[Parameter]) -> None:
+        """Set parameters together from a one-shot timer (not inside a parameter callback)."""
+        timer = None
+
+        def fire():
+            timer.cancel()
+            self.destroy_timer(timer)
+            self.set_parameters_atomically(parameters)
+        timer = self.create_timer(0.0, fire)
+
+    # ------------------------------------------------------------------ retune
+    def _start_retune(self, requests: Dict[str, dict], names: List[str],
+                      previous: Dict[str, Parameter]) -> None:
+        """Tune the joints' new values on the worker; the old gains go on meanwhile."""
+        self._generation += 1
+        old = self.retune
+        if old is not None:  # superseded: a rejection restores the values before both
+            names = list(dict.fromkeys(list(old.names) + names))
+            previous = {**previous, **old.previous}
+        self.retune = Retune(self._generation, self._worker.submit(_tune_joints, requests),
+                             tuple(names), previous)
+        self.get_logger().info(f'retune started ({", ".join(names)}): the gains in use '
+                               'estimate until the new ones are certified')
+
+    def _finish_retune(self) -> None:
+        """Apply a finished retune at this sample boundary, or undo its parameters."""
+        r, self.retune = self.retune, None
+        reason, results = '', {}
+        try:
+            results = r.future.result()
+        except Exception as e:  # noqa: B902 (the tuner's error is the reason; never fatal)
+            reason = str(e) or type(e).__name__
+        for joint, (cfg, cert) in results.items():
+            if not cert.contracting and not cfg['observer.allow_non_contracting']:
+                where = f'joint {joint}: ' if self.multi else ''
+                reason = f'{where}the observer would not contract: {cert.reason}'
+        what = ', '.join(r.names)
+        if reason:
+            r.outcome = f'rejected ({what}): {reason}; the parameters are restored'
+            self.get_logger().error(f'retune {r.outcome}')
+            self._undo = dict(r.previous)
+            self._set_later(list(r.previous.values()))
+        else:
+            for joint, (cfg, cert) in results.items():
+                self.channels[joint].configure(cfg, cert)
+                for w in cfg.warnings:
+                    self.get_logger().warn(w)
+            reasons = '; '.join(f'{j + ": " if self.multi else ""}{c.reason}'
+                                for j, (_, c) in results.items())
+            r.outcome = f'applied ({what}) after {r.samples} samples with the old gains'
+            self.get_logger().info(f'retune {r.outcome}: {reasons}')
+            self._write_back({j: cfg for j, (cfg, _) in results.items()})
+        self.last_retune = r
+
+    def _write_back(self, configs: Dict[str, Config]) -> None:
+        """Store freshly tuned gains in observer.tuned_* (a dump then starts instantly)."""
+        out = []
+        for joint, cfg in configs.items():
+            key = f'{joint}.' if self.multi else ''
+            for name, value in tuned_values(cfg.design, cfg.values).items():
+                kind = Parameter.Type.STRING if isinstance(value, str) \
+                    else Parameter.Type.DOUBLE_ARRAY
+                out.append(Parameter(key + name, kind, value))
+        if out:
+            self._set_later(out)
+
+    def destroy_node(self) -> None:
+        """Stop the tuning worker (a retune in progress is dropped), then the node."""
+        self._worker.shutdown(wait=False, cancel_futures=True)
+        super().destroy_node()
 
     # ------------------------------------------------------------ diagnostics
     def diagnostic_status(self, joint: Optional[str] = None) -> DiagnosticStatus:
         """Return one joint's diagnostic status (default: the first joint)."""
+        if self.retune is not None and self.retune.future.done():
+            self._finish_retune()
         ch = self.channels[joint or self.joints[0]]
         now = self.get_clock().now().nanoseconds * 1e-9
-        return channel_status(ch, now, self.get_name(), self._diag_period, self.multi)
+        return channel_status(ch, now, self.get_name(), self._diag_period, self.multi,
+                              self.retune_status())
+
+    def retune_status(self) -> Tuple[str, str]:
+        """Return (state, last outcome) of the off-executor retune, in words."""
+        r = self.retune
+        state = (f'in progress ({", ".join(r.names)}): {r.samples} samples so far with the '
+                 'gains in use') if r is not None else 'idle'
+        return state, self.last_retune.outcome if self.last_retune is not None else 'none'
 
     def publish_diagnostics(self) -> None:
         """Publish /diagnostics (one status per joint) and start a new counting period."""
@@ -360,8 +503,12 @@ class ObserverNode(Node):
 
 
 def channel_status(ch: Channel, now: float, node_name: str, diag_period: float,
-                   multi: bool) -> DiagnosticStatus:
-    """Return a joint's status: certificate, rates, skips, monitor, level; a new period."""
+                   multi: bool, retune: Tuple[str, str] = ('idle', 'none')
+                   ) -> DiagnosticStatus:
+    """Return a joint's status: certificate, rates, skips, monitor, retune, level.
+
+    It starts a new counting period.
+    """
     period = ch.stream.take_period()
     cfg, cert = ch.cfg, ch.cert
     name = f'{node_name}: velocity observer' + (f' {ch.joint}' if multi else '')
@@ -392,6 +539,8 @@ def channel_status(ch: Channel, now: float, node_name: str, diag_period: float,
     for out_name, r, w in zip(mon.s.output_names, run_ratio, mon.state.window_ratio):
         values.append(kv(f'monitor.run_ratio.{out_name}', r))
         values.append(kv(f'monitor.window_ratio.{out_name}', w))
+    values.append(kv('retune', retune[0]))
+    values.append(kv('retune.last', retune[1]))
     st.values = values
     finding = inconsistency(mon.period, mon.s, cfg.design.estimate_load)
     too_low = optimism(mon.state, run_ratio, mon.s)
@@ -441,6 +590,8 @@ def channel_status(ch: Channel, now: float, node_name: str, diag_period: float,
         st.message = (f'{accepted / diag_period:.0f} samples/s, certified rate '
                       f'{cert.rate:.4g} 1/s, predicted velocity noise '
                       f'{cfg.prediction.velocity_std:.3g} rad/s')
+    if retune[0] != 'idle':
+        st.message += '; retune in progress: the gains in use estimate until it is done'
     st.message = f'{LEVEL_NAMES[st.level]}: {st.message}'
     for k in ch.rx_counts:
         ch.rx_counts[k] = 0
