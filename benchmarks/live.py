@@ -51,18 +51,22 @@ os.environ.setdefault('ROS_DOMAIN_ID', '93')
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 CONFIG = os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml')
+SERVO = os.path.join(ROOT, 'config', 'small_servo.yaml')  # the current in JointState.effort
 HELD = ('armature_current', 'armature_voltage')
 CLK_TCK = os.sysconf('SC_CLK_TCK')
 sys.path.insert(0, ROOT)  # the roles import the package from this checkout
 from dcmotor_observer.entry import bound_threads  # noqa: E402 (before numpy loads)
 bound_threads()
 import numpy as np  # noqa: E402, I100, I201
-# the nodes under test: the relay, the observer as configured (estimate, velocity and
-# estimate/armature_current: three publishes a sample), and the observer publishing only
-# its stamped estimate (one publish a sample, as the relay)
-DUTS = {'relay': None, 'observer': [],
-        'observer, estimate only': ['-p', 'io.publish_velocity:=false',
-                                    '-p', 'io.publish_signal_estimates:=false']}
+# the nodes under test (config, extra arguments): the relay; the CTMS observer as
+# configured (three messages in a sample: current, voltage, joint_states; its optional
+# velocity and estimate/<signal> topics are published only to subscribers, and the sink
+# subscribes to the estimate alone); the same with the optional topics off; and the servo
+# observer, its current in JointState.effort: one message in, one out, as the relay
+DUTS = {'relay': None, 'observer': (CONFIG, []),
+        'observer, estimate only': (CONFIG, ['-p', 'io.publish_velocity:=false',
+                                             '-p', 'io.publish_signal_estimates:=false']),
+        'observer, current in effort': (SERVO, [])}
 
 
 # ------------------------------------------------------------------------- roles
@@ -96,7 +100,7 @@ def source(args) -> int:
     n = int(round(args.rate * args.duration))
     period = 1.0 / args.rate
     cur, volt = Float64(data=0.1), Float64(data=1.0)
-    js = JointState(name=['motor_joint'], position=[0.0])
+    js = JointState(name=['motor_joint'], position=[0.0], effort=[0.1])
     t0 = time.perf_counter()
     for k in range(n):
         deadline = t0 + k * period
@@ -208,8 +212,9 @@ def one_run(dut: str, executor: str, rate: float, duration: float,
     if dut == 'relay':
         cmd, topic = me + ['relay', '--executor', executor], 'relayed'
     else:
+        config, extra = DUTS[dut]
         cmd = [sys.executable, '-m', 'dcmotor_observer.entry', 'observer', '--executor',
-               executor, '--ros-args', '--params-file', CONFIG] + DUTS[dut]
+               executor, '--ros-args', '--params-file', config] + extra
         topic = 'estimate'
     env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
     dut_p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,

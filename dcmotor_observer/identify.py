@@ -391,7 +391,15 @@ def _prepare(s: Dict[str, np.ndarray], kind: str, hold_out: float,
             f'{MIN_SECONDS:g} s and {MIN_SAMPLES} samples of motion (back and forth, with '
             'changing current)')
     dts = np.diff(t)
-    dt = round(float(np.median(dts)), 9)  # stamps are whole nanoseconds
+    dt = float(np.median(dts))
+    if dt > 0:  # the drive's period: the slope of the stamps over their sample counts (the
+        # median of jittering steps is off by many times the slope's error)
+        k = np.concatenate([[0.0], np.cumsum(np.maximum(np.round(dts / dt), 1.0))])
+        kc = k - k.mean()
+        slope = float(np.dot(kc, t - t.mean()) / np.dot(kc, kc))
+        if abs(slope / dt - 1.0) < 0.01:
+            dt = slope
+    dt = round(dt, 9)  # stamps are whole nanoseconds
     irregular = float(np.mean(np.abs(dts - dt) > 0.25 * dt))
     if irregular > 0.05:
         result.warnings.append(f'{100 * irregular:.1f} % of the sample periods differ from the '
@@ -610,10 +618,14 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
         values_t = {'c': 10.0 ** z[0], 'b': max(10.0 ** z[1] - B_FLOOR, 0.0)}
         for name, v_t in zip([n for n, u_ in zip(names, use) if u_], p_t):
             values_t[name] = float(v_t)
-        for name, v_t in values_t.items():
-            if name in stds and math.isfinite(stds[name]) and math.isfinite(out[name]):
-                stds[name] = math.hypot(stds[name], (v_t - out[name]) / math.sqrt(2.0))
+        for name, v_t in values_t.items():  # a curvature that says nothing counts as 0
+            if name in stds and math.isfinite(out[name]) and math.isfinite(v_t):
+                known = stds[name] if math.isfinite(stds[name]) else 0.0
+                stds[name] = math.hypot(known, (v_t - out[name]) / math.sqrt(2.0))
         result.quality['held_out_K/J_change [%]'] = 100.0 * (values_t['c'] / c - 1.0)
+        for seen, other, name in ((use[0], 'f-', 'f+'), (use[1], 'f+', 'f-')):
+            if not seen:  # a direction not seen is the other's value: its uncertainty too
+                stds[name] = stds[other]
     # held out: the predictor runs through the fit part into the held-out part, whose
     # innovations (moving samples) are judged against their predicted size
     Yf, X = design(pr, slice(0, d.test.stop))

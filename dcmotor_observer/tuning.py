@@ -218,7 +218,9 @@ def _refine(system, G0: np.ndarray, dt: float, noise: NoiseInputs, velocity: int
             Ik = np.eye(k)
             Hinv = (Ik - rho * np.outer(sv, yv)) @ Hinv @ (Ik - rho * np.outer(yv, sv)) + \
                 rho * np.outer(sv, sv)
-        done = fp - fq < 1e-4  # the variance fell by less than 0.01 %: near enough
+        # the variance fell by less than 0.01 %: near enough; or it is no longer a physical
+        # quantity (a noise model with next to no noise: std below 1e-12 of its unit)
+        done = fp - fq < 1e-4 or fq < math.log(1e-24)
         p, fp, g = q, fq, gq
         if done:
             break

@@ -15,6 +15,7 @@
 """The command line, run as a user runs it: python -m dcmotor_observer <verb>."""
 
 import json
+import os
 import subprocess
 import sys
 
@@ -144,3 +145,25 @@ def test_paths_resolve_from_the_callers_folder(tmp_path):
     _run('simulate', config_path('ctms_pm_motor.yaml'), '--duration', '0.2', '--out', 'rel',
          '--no-plots', cwd=tmp_path)
     assert (tmp_path / 'rel' / 'simulation.csv').exists()
+
+
+def test_tune_write_stores_gains_that_load_without_tuning(tmp_path):
+    """tune --write: the file carries the tuned gains, their metric and fingerprint; it
+    loads with those very gains and no tuning; a changed motor value tunes again, saying
+    which section changed."""
+    from dcmotor_observer.config import build, load_config, runs_tuner
+    out = tmp_path / 'servo_tuned.yaml'
+    p = _run('tune', 'config/small_servo.yaml', '--write', str(out))
+    assert 'written' in p.stdout
+    fresh = load_config(os.path.join(ROOT, 'config', 'small_servo.yaml'))
+    stored = load_config(str(out))
+    assert not runs_tuner(stored.values) and runs_tuner(fresh.values)
+    assert not [w for w in stored.warnings if 'tuned again' in w], stored.warnings
+    assert np.array_equal(stored.design.G, fresh.design.G)
+    assert stored.design.certificate().contracting
+    changed = build(dict(stored.values, **{'motor.inertia': 1.2 * stored['motor.inertia']}))
+    notes = [w for w in changed.warnings if 'tuned again' in w]
+    assert notes and 'motor.* values' in notes[0], changed.warnings
+    assert not np.array_equal(changed.design.G, stored.design.G)
+    p = _run('tune', 'config/small_servo.yaml', '--write', str(tmp_path), check=False)
+    assert p.returncode == 2 and 'is a folder' in p.stderr, p.stderr

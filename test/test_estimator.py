@@ -363,3 +363,56 @@ def test_the_monitor_is_quiet_on_a_nominal_run_and_warns_on_unmodelled_friction(
             assert ratio > 10
         print(observer.get('observer.model', 'shipped'), friction, f'error / predicted = '
               f'{ratio:.3g}', f'episodes {est.monitor.state.episodes}')
+
+
+def test_a_noise_model_too_optimistic_is_said_with_how_far_in_replay(tmp_path):
+    """The servo's drive with 5 x the unmodelled torque its file declares (the velocity
+    error is then about 2 x the predicted one, as measured on real drives): replay's
+    summary says the prediction is too low, by a factor within 1.5 x of the measured
+    one, and what to do. With the torque as declared: no word."""
+    import re
+    from dcmotor_observer.record import record
+    from dcmotor_observer.replay import replay
+    text = open(config_path('small_servo.yaml'), encoding='utf-8').read()
+    cfg = load_config(config_path('small_servo.yaml'))
+    for k in (1.0, 5.0):
+        path = tmp_path / f'servo_x{k:g}.yaml'
+        path.write_text(text.replace(
+            f'disturbance_std: {cfg["simulator.disturbance_std"]!r}',
+            f'disturbance_std: {k * cfg["simulator.disturbance_std"]!r}'))
+        sim = load_config(str(path), observer=False)
+        assert sim['simulator.disturbance_std'] == pytest.approx(
+            k * cfg['simulator.disturbance_std'])
+        bag = tmp_path / f'bag_x{k:g}'
+        record(str(path), 7.0, str(bag))
+        s = replay(str(bag), str(tmp_path / f'out_x{k:g}'), config_path('small_servo.yaml'),
+                   plots=False, progress=False)
+        ratio = s['velocity_rmse_vs_truth [rad/s]'] / s['predicted_velocity_noise_std [rad/s]']
+        warned = [w for w in s['warnings'] if 'too low' in w]
+        if k == 1.0:
+            assert ratio < 1.2 and not warned, (ratio, s['warnings'])
+            continue
+        assert ratio > 1.8, ratio
+        assert warned and 'noise model is too optimistic' in warned[0], s['warnings']
+        assert 'run identify' in warned[0]
+        stated = float(re.search(r'likely about ([0-9.]+) x too low', warned[0]).group(1))
+        assert ratio / 1.5 <= stated <= 1.5 * ratio, (stated, ratio)
+        assert s['monitor.run_ratio.motor_accel'] > 1.5
+
+
+@given(st.floats(0.5, 3.0), st.floats(0.5, 3.0))
+@settings(max_examples=60, deadline=None)
+def test_property_the_velocity_factor_is_continuous_and_1_within_the_prediction(p, a):
+    """Shares.factor (the worst velocity error the residuals allow) moves little when the
+    residual ratios move little (the old single-cause rule jumped from 1.4 to 1.7 between
+    ratios 0.4 % apart), is 1 when no residual exceeds its prediction, and never below."""
+    shares = _SERVO.monitor.shares
+    f = shares.factor((p, a))
+    assert f >= 1.0
+    if p <= 1.0 and a <= 1.0:
+        assert f == 1.0
+    for dp, da in ((1e-4, 0.0), (0.0, 1e-4), (-1e-4, 1e-4)):
+        assert abs(shares.factor((p + dp, a + da)) - f) < 0.01, (p, a, dp, da)
+
+
+_SERVO = load_config(config_path('small_servo.yaml'))

@@ -333,6 +333,45 @@ def test_a_runtime_retune_never_stops_the_estimate(ros):
         n.destroy_node()
 
 
+def test_the_diagnostics_say_when_the_predicted_error_is_too_low(ros):
+    """The servo's drive with 5 x the unmodelled torque the observer's file declares: the
+    node's diagnostics go to WARN, saying the predicted velocity error is too low, by how
+    much, and to identify this joint; the whole-run residual ratios are in the values.
+    With the torque as declared, over as many samples, no such word."""
+    def said(lis):
+        return [d for d in lis.diags if 'velocity observer' in d.name and
+                'too low' in d.message]
+    obs = ObserverNode(parameter_overrides=overrides('small_servo.yaml'))
+    sim = SimulatorNode(parameter_overrides=overrides('small_servo.yaml'))
+    lis = Listener()
+    for n in (obs, sim, lis):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: obs.estimator.accepted > 2500, 30.0)
+    obs.publish_diagnostics()
+    spin_for(ros, 0.2)
+    assert lis.diags and not said(lis), [d.message for d in lis.diags]
+    for n in (obs, sim, lis):
+        ros.remove_node(n)
+        n.destroy_node()
+
+    obs = ObserverNode(parameter_overrides=overrides('small_servo.yaml'))
+    sim = SimulatorNode(parameter_overrides=overrides(
+        'small_servo.yaml', simulator__disturbance_std=0.035))
+    lis = Listener()
+    for n in (obs, sim, lis):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: said(lis), 30.0), [d.message for d in lis.diags[-3:]]
+    print(obs.estimator.accepted)
+    assert obs.estimator.accepted <= 2500 + 1000  # found within about as many samples
+    st = said(lis)[0]
+    assert st.level == DiagnosticStatus.WARN
+    assert 'noise model is too optimistic' in st.message and 'run identify' in st.message
+    values = _diag_values(st)
+    assert float(values['monitor.run_ratio.motor_accel']) > 1.5
+    for n in (obs, sim, lis):
+        n.destroy_node()
+
+
 def test_diagnostics_certificate_rates_and_stale(ros):
     obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
     sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml',

@@ -146,3 +146,33 @@ def test_more_current_noise_means_the_observer_trusts_the_current_less():
         err.append(predict(d.system, d.G, 1e-3, noise, 1).velocity_std)
     assert g[0] > g[1] >= g[2]
     assert err[0] < err[1] <= err[2]
+
+
+@pytest.mark.parametrize('name', ['small_servo.yaml', 'series_chiasson_mehta.yaml'])
+def test_the_gradient_of_the_prediction_is_exact(name):
+    """noise.variance_gradient (reverse mode through the sampled prediction) against
+    central differences of noise.predict, along random directions of G."""
+    from dcmotor_observer.noise import variance_gradient
+    cfg = load_config(config_path(name))
+    if name.startswith('series'):  # a noise model with process noise and a current noise
+        cfg = build(dict(cfg.values, **{'model_noise.torque_rate': 1e-3,
+                                        'model_noise.torque_noise': 1e-3}))
+    d = cfg.design
+    noise = inputs_for(d, cfg.sensors, cfg.model_noise)
+    dt, v = d.dt, d.model.velocity_index
+    G = np.array(d.G, dtype=float)
+    value, grad = variance_gradient(d.system, G, dt, noise, v)
+    assert value == pytest.approx(predict(d.system, G, dt, noise, v).velocity_std ** 2,
+                                  rel=1e-9)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        D = rng.standard_normal(G.shape) * np.abs(G)  # each entry on its own scale
+        # the servo's G spans 1e-5 .. 3e7: the prediction itself is good to ~1e-10
+        # relative, so smaller steps are noise; with a step of 1 % of each entry, central,
+        # differences and gradient agree to 1e-4 .. 5e-4 (a wrong term is off by far more)
+        h = 1e-2
+
+        def var(s):
+            return predict(d.system, G + s * D, dt, noise, v).velocity_std ** 2
+        numeric = (var(h) - var(-h)) / (2 * h)
+        assert float(np.sum(grad * D)) == pytest.approx(numeric, rel=2e-3, abs=1e-12 * value)

@@ -258,15 +258,18 @@ class ObserverNode(Node):
         if not self.multi:
             ch, phys = estimates[0]
             cfg, out = ch.cfg, self._out
-            if cfg['io.publish_velocity']:
+            # the optional topics only when someone listens (a count is ~1 us, a publish
+            # tens of us)
+            if cfg['io.publish_velocity'] and self._pub_velocity.get_subscription_count():
                 out.data = phys['velocity']
                 self._pub_velocity.publish(out)
             self._pub_estimate.publish(estimate_joint_state(ns, ch.joint, phys,
                                                             self._out_estimate))
             if cfg['io.publish_signal_estimates']:
                 for name, pub in self._pub_scalar.items():
-                    out.data = phys[name]
-                    pub.publish(out)
+                    if pub.get_subscription_count():
+                        out.data = phys[name]
+                        pub.publish(out)
             return
         msg = self._out_estimate
         msg.header.stamp.sec, msg.header.stamp.nanosec = ns // NS, ns % NS
