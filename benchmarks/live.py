@@ -256,7 +256,7 @@ def run_all(quick: bool) -> dict:
     duration = 2.0 if quick else 10.0
     repeats = 1 if quick else 3
     sweep_s = 1.0 if quick else 3.0
-    rates = (2000.0,) if quick else (2000.0, 3000.0, 5000.0, 7000.0, 10000.0)
+    rates = () if quick else (2000.0, 3000.0, 5000.0, 7000.0, 10000.0)  # quick: no sweep
     executors = ('single',) if quick else ('single', 'events')
     out = {'at_1khz': [], 'runs_1khz': [], 'sweep': [], 'quick': quick}
     for ex in executors:

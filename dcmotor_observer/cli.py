@@ -40,6 +40,7 @@ from typing import List, Optional
 import numpy as np
 
 from .errors import eigenvalues_text
+from .fleet import jsonable
 from .schema import NORMS
 
 
@@ -109,18 +110,10 @@ def print_certificate(fields: dict, out=sys.stdout) -> None:
 
 def _emit(fields: dict, as_json: bool, printer) -> None:
     if as_json:
-        json.dump(fields, sys.stdout, indent=2, default=_json_default)
+        json.dump(jsonable(fields), sys.stdout, indent=2, allow_nan=False)
         sys.stdout.write('\n')
     else:
         printer(fields)
-
-
-def _json_default(v):
-    if isinstance(v, (np.floating, np.integer)):
-        return v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return str(v)
-    return str(v)
 
 
 def _print_summary(summary: dict) -> None:
@@ -328,7 +321,7 @@ def _joints_to_replay(bags, args) -> list:
 
 
 def _replay(args) -> int:
-    from .fleet import jsonable, plan, run_fleet, table
+    from .fleet import plan, run_fleet, table
     from .replay import replay
     if args.jobs is not None and args.jobs < 1:
         raise ValueError(f'--jobs: {args.jobs!r} must be an integer >= 1')
@@ -348,7 +341,7 @@ def _replay(args) -> int:
                         plots=not args.no_plots, progress=not args.no_progress,
                         joints=joints, single=single)
     if args.json:
-        json.dump(results, sys.stdout, indent=2, default=_json_default)
+        json.dump(jsonable(results), sys.stdout, indent=2, allow_nan=False)
         sys.stdout.write('\n')
     else:
         print(table(results))

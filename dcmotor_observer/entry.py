@@ -30,8 +30,9 @@ sized when numpy loads; threadpoolctl could resize them, but no rosdep key exist
 and every process of this package starts here anyway).
 
 While a process starts (importing numpy, scipy and rclpy can take seconds on a busy
-machine), SIGINT and SIGTERM end it quietly with status 0; a node's own handlers
-(:func:`dcmotor_observer.nodes.runner.run`) take over once it spins.
+machine), SIGINT and SIGTERM end it at once with status 0 (however many arrive); a
+node's own handlers (:func:`dcmotor_observer.nodes.runner.run`) take over before it
+makes its node.
 """
 
 import importlib
@@ -68,7 +69,16 @@ def bound_threads() -> str:
 
 
 def _quit_while_starting(signum, frame):
-    sys.exit(0)
+    # Nothing has been written yet, so nothing needs cleaning up: end at once. Raising
+    # SystemExit instead lands in whatever import is running (a library's bare except
+    # swallowed it, and the node started anyway), and the second SIGINT that ros2
+    # launch forwards ms after the terminal's would land in the middle of the exit.
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(0)
 
 
 def start(target: str) -> int:

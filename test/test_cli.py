@@ -129,15 +129,39 @@ def test_bad_config_exits_2_naming_the_field(tmp_path):
 
 
 def test_the_entry_points_are_the_verbs_a_user_runs():
-    """setup.py's console scripts name functions that run the verb of their name."""
+    """setup.py's console scripts start in dcmotor_observer.entry (which bounds the BLAS
+    threads before numpy loads), each with the function of its name, which starts the
+    verb (or node) of that name; importing entry loads no numpy."""
     import re
+    import subprocess
     import dcmotor_observer.cli as cli
+    import dcmotor_observer.entry as entry
     text = open(f'{ROOT}/setup.py', encoding='utf-8').read()
-    verbs = dict(re.findall(r"'(\w+) = dcmotor_observer\.cli:(\w+)'", text))
-    assert set(verbs) == {'tune', 'analyze', 'simulate', 'replay', 'record', 'identify'}
-    for verb, func in verbs.items():
-        assert getattr(cli, func).__name__ == f'{verb}_main'
-        assert verb in cli.parser().format_help()
+    scripts = dict(re.findall(r"'(\w+) = dcmotor_observer\.entry:(\w+)'", text))
+    assert set(scripts) == {'tune', 'analyze', 'simulate', 'replay', 'record', 'identify',
+                            'observer', 'simulator', 'player', 'demo'}
+    assert 'dcmotor_observer.cli:' not in text and 'nodes.' not in text
+    for name, func in scripts.items():
+        assert name == func and entry.ENTRIES[name] is getattr(entry, func)
+        if name in ('observer', 'simulator', 'player', 'demo'):
+            continue
+        assert hasattr(cli, f'{name}_main') and name in cli.parser().format_help()
+    probe = ('import sys, dcmotor_observer.entry as e; e.bound_threads(); '
+             'print("numpy" in sys.modules, __import__("os").environ["OPENBLAS_NUM_THREADS"])')
+    out = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,
+                         env={k: v for k, v in os.environ.items() if 'THREADS' not in k},
+                         cwd=ROOT).stdout.split()
+    assert out == ['False', '1'], out
+    # and importing the package, the nodes included, changes neither signals nor env
+    probe = ('import os, signal; h = signal.getsignal(signal.SIGINT); '
+             'import dcmotor_observer.nodes.observer_node, dcmotor_observer.nodes.demo; '
+             'print(signal.getsignal(signal.SIGINT) is h, "OPENBLAS_NUM_THREADS" in os.environ,'
+             ' "ROS_AUTOMATIC_DISCOVERY_RANGE" in os.environ)')
+    env = {k: v for k, v in os.environ.items()
+           if 'THREADS' not in k and k != 'ROS_AUTOMATIC_DISCOVERY_RANGE'}
+    out = subprocess.run([sys.executable, '-c', probe], capture_output=True, text=True,
+                         env=env, cwd=ROOT)
+    assert out.stdout.split() == ['True', 'False', 'False'], out.stdout + out.stderr
 
 
 def test_paths_resolve_from_the_callers_folder(tmp_path):
@@ -167,3 +191,18 @@ def test_tune_write_stores_gains_that_load_without_tuning(tmp_path):
     assert not np.array_equal(changed.design.G, stored.design.G)
     p = _run('tune', 'config/small_servo.yaml', '--write', str(tmp_path), check=False)
     assert p.returncode == 2 and 'is a folder' in p.stderr, p.stderr
+
+
+def test_tune_json_is_strict_json_when_the_gains_do_not_contract(tmp_path):
+    """Non-finite numbers (an infinite peak bound) are the strings "inf", "-inf", "nan",
+    never the bare Infinity that strict JSON parsers refuse."""
+    cfg = tmp_path / 'bad.yaml'
+    cfg.write_text('/**:\n  ros__parameters:\n    motor:\n      type: armature\n'
+                   '    observer:\n      tuning: manual\n      gains: [-5.0, 0.0]\n')
+    p = _run('tune', str(cfg), '--json', check=False)
+    assert p.returncode == 1, p.stderr
+
+    def refuse(constant):
+        raise AssertionError(f'not JSON: {constant}')
+    out = json.loads(p.stdout, parse_constant=refuse)
+    assert out['contracting'] is False and out['peak_bound'] == 'inf'

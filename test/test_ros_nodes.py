@@ -286,7 +286,11 @@ def test_a_runtime_retune_never_stops_the_estimate(ros):
     estimate's stamps; the tuned gains are written back (at start too). A retune the tuner
     refuses is undone, with the reason."""
     obs = ObserverNode(parameter_overrides=overrides('small_servo.yaml'))
-    sim = SimulatorNode(parameter_overrides=overrides('small_servo.yaml'))
+    # a quarter of real time: three nodes on one executor need ~1.5 ms a sample here, and
+    # a simulator 1000 samples ahead would overflow the observer's queue (samples lost
+    # before the observer, which is not what this test is about)
+    sim = SimulatorNode(parameter_overrides=overrides('small_servo.yaml',
+                                                      simulator__speed=0.25))
     lis = Listener()
     client = Node('test_param_client')
     for n in (obs, sim, lis, client):
@@ -342,7 +346,8 @@ def test_the_diagnostics_say_when_the_predicted_error_is_too_low(ros):
         return [d for d in lis.diags if 'velocity observer' in d.name and
                 'too low' in d.message]
     obs = ObserverNode(parameter_overrides=overrides('small_servo.yaml'))
-    sim = SimulatorNode(parameter_overrides=overrides('small_servo.yaml'))
+    sim = SimulatorNode(parameter_overrides=overrides('small_servo.yaml',
+                                                      simulator__speed=0.5))
     lis = Listener()
     for n in (obs, sim, lis):
         ros.add_node(n)
@@ -356,12 +361,11 @@ def test_the_diagnostics_say_when_the_predicted_error_is_too_low(ros):
 
     obs = ObserverNode(parameter_overrides=overrides('small_servo.yaml'))
     sim = SimulatorNode(parameter_overrides=overrides(
-        'small_servo.yaml', simulator__disturbance_std=0.035))
+        'small_servo.yaml', simulator__disturbance_std=0.035, simulator__speed=0.5))
     lis = Listener()
     for n in (obs, sim, lis):
         ros.add_node(n)
     assert spin_until(ros, lambda: said(lis), 30.0), [d.message for d in lis.diags[-3:]]
-    print(obs.estimator.accepted)
     assert obs.estimator.accepted <= 2500 + 1000  # found within about as many samples
     st = said(lis)[0]
     assert st.level == DiagnosticStatus.WARN
