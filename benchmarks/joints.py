@@ -217,13 +217,16 @@ def markdown(out: dict) -> str:
              f'JointState at 1 kHz, EventsExecutor; {out["duration_s"]:g} s runs, median of '
              f'{out["repeat"]}, the set-ups alternating. Motors: small_servo.yaml '
              '(current_filtered, load state, auto), current as effort.', '',
-             '| set-up | CPU per sample [us] | / one joint | estimates per joint (of sent) |',
-             '|---|---|---|---|']
+             '| set-up | CPU per sample [us] | / one joint | estimates per joint (of sent) | '
+             'start-up [s] |', '|---|---|---|---|---|']
     for name, rs in out['runs'].items():
         counts = sorted(c for r in rs for c in r['estimates'].values())
         got = f'{counts[0]} .. {counts[-1]} of {rs[0]["sent"]}' if counts else 'none'
+        start = sorted(r['startup_s'] for r in rs)[len(rs) // 2]
         lines.append(f'| {name} | {med[name]:.0f} | {med[name] / med["one joint"]:.2f} | '
-                     f'{got} |')
+                     f'{got} | {start:.2f} |')
+    lines += ['', 'Start-up: from starting the observer process(es) to every one of them '
+              "advertising its estimate (imports, parameters, each joint's tuning), median."]
     ok = out['six_joints_over_one'] <= 1.5
     lines += ['', f'Six joints in one node cost {out["six_joints_over_one"]:.2f} x one joint '
               f'(target <= 1.5: {"met" if ok else "missed"}) and '

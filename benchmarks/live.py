@@ -66,7 +66,7 @@ import numpy as np  # noqa: E402, I100, I201
 DUTS = {'relay': None, 'observer': (CONFIG, []),
         'observer, estimate only': (CONFIG, ['-p', 'io.publish_velocity:=false',
                                              '-p', 'io.publish_signal_estimates:=false']),
-        'observer, current in effort': (SERVO, [])}
+        'observer, current in effort': (SERVO, ['-p', 'io.current_source:=effort'])}
 
 
 # ------------------------------------------------------------------------- roles

@@ -81,6 +81,7 @@ from ..stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
 NODE = NODES['observer']
 TUNED = ('observer.tuned_gains', 'observer.tuned_metric', 'observer.tuned_fingerprint')
+LISTENER_PERIOD = 0.2  # [s]: how often the optional topics' subscribers are counted
 
 
 @dataclass
@@ -188,10 +189,16 @@ class ObserverNode(Node):
             self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, qos)
         self._pub_estimate = self.create_publisher(JointState, 'estimate', qos)
         self._out, self._out_estimate = Float64(), JointState()  # reused: publish copies
+        self._listened: Dict[str, bool] = {}  # optional topic -> has a subscriber
         if not self.multi:
             self._pub_velocity = self.create_publisher(Float64, 'velocity', qos)
             self._pub_scalar = {name: self.create_publisher(Float64, f'estimate/{name}', qos)
                                 for name in self._estimated(first.cfg)}
+            self._count_listeners()
+            # the optional topics go out only to subscribers: counted 5 times a second (a
+            # count per sample and topic cost 2-3 us each), so a new subscriber's first
+            # 0.2 s may be missed
+            self.create_timer(LISTENER_PERIOD, self._count_listeners)
         self._pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.create_service(Trigger, '~/reset', self._on_reset)
         if self.multi:
@@ -209,6 +216,12 @@ class ObserverNode(Node):
                 f'{ch.joint + ": " if self.multi else ""}{model.name} observer '
                 f'({ch.cfg.motor.kind} motor, {model.equation}), {ch.cert.reason}; inputs: '
                 f'{", ".join(ch.topic(t) for t in ch.stream.topics)}')
+
+    def _count_listeners(self) -> None:
+        """Note which optional topics (velocity, estimate/<signal>) have a subscriber."""
+        self._listened['velocity'] = self._pub_velocity.get_subscription_count() > 0
+        for name, pub in self._pub_scalar.items():
+            self._listened[name] = pub.get_subscription_count() > 0
 
     @staticmethod
     def _estimated(cfg: Config):
@@ -258,16 +271,15 @@ class ObserverNode(Node):
         if not self.multi:
             ch, phys = estimates[0]
             cfg, out = ch.cfg, self._out
-            # the optional topics only when someone listens (a count is ~1 us, a publish
-            # tens of us)
-            if cfg['io.publish_velocity'] and self._pub_velocity.get_subscription_count():
+            listened = self._listened
+            if cfg['io.publish_velocity'] and listened['velocity']:
                 out.data = phys['velocity']
                 self._pub_velocity.publish(out)
             self._pub_estimate.publish(estimate_joint_state(ns, ch.joint, phys,
                                                             self._out_estimate))
             if cfg['io.publish_signal_estimates']:
                 for name, pub in self._pub_scalar.items():
-                    if pub.get_subscription_count():
+                    if listened[name]:
                         out.data = phys[name]
                         pub.publish(out)
             return
