@@ -16,11 +16,14 @@
 
     python benchmarks/live.py [--quick] [--json OUT]
 
-Both nodes under test (DUT) subscribe to the same inputs (joint_states, armature_current,
-armature_voltage of the CTMS config, sensor-data QoS) and publish one JointState per
-trigger: the relay republishes the trigger message as it came, the observer publishes its
-estimate (and, as configured, velocity and estimate/armature_current). Each run has three
-processes, so that no GIL is shared:
+The nodes under test (DUT) publish one JointState per trigger: the relay republishes the
+trigger message as it came, the observer publishes its estimate (and velocity and
+estimate/armature_current to their subscribers, of which the sink is none). The relay and
+the CTMS observer subscribe to joint_states, armature_current and armature_voltage (three
+messages in per sample); the relay "joint_states only" and the servo observer with its
+current in JointState.effort to joint_states alone (one in, one out), and each observer
+is compared with the relay that takes the same messages. Each run has three processes,
+so that no GIL is shared:
 
   source  publishes the held inputs, then joint_states stamped with the send time
           (time.time_ns), at a fixed rate for a fixed time
@@ -62,8 +65,9 @@ import numpy as np  # noqa: E402, I100, I201
 # configured (three messages in a sample: current, voltage, joint_states; its optional
 # velocity and estimate/<signal> topics are published only to subscribers, and the sink
 # subscribes to the estimate alone); the same with the optional topics off; and the servo
-# observer, its current in JointState.effort: one message in, one out, as the relay
-DUTS = {'relay': None, 'observer': (CONFIG, []),
+# observer, its current in JointState.effort: one message in, one out, as the relay that
+# subscribes to joint_states alone
+DUTS = {'relay': None, 'relay, joint_states only': None, 'observer': (CONFIG, []),
         'observer, estimate only': (CONFIG, ['-p', 'io.publish_velocity:=false',
                                              '-p', 'io.publish_signal_estimates:=false']),
         'observer, current in effort': (SERVO, ['-p', 'io.current_source:=effort'])}
@@ -157,7 +161,10 @@ def sink(args) -> int:
 
 
 def relay(args) -> int:
-    """Bare relay: hold the scalar inputs, republish each joint_states on ``relayed``."""
+    """Bare relay: hold the scalar inputs, republish each joint_states on ``relayed``.
+
+    ``--no-held``: joint_states alone (one message in, one out).
+    """
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -168,7 +175,7 @@ def relay(args) -> int:
     qos = _qos()
     latest = {}
     count = [0]
-    for name in HELD:
+    for name in () if args.no_held else HELD:
         node.create_subscription(Float64, name,
                                  lambda m, name=name: latest.__setitem__(name, m.data), qos)
     pub = node.create_publisher(JointState, 'relayed', qos)
@@ -209,8 +216,10 @@ def one_run(dut: str, executor: str, rate: float, duration: float,
             warmup: float = 5.0) -> dict:
     """Run source -> DUT -> sink once; return the measurements."""
     me = [sys.executable, os.path.abspath(__file__)]
-    if dut == 'relay':
+    if DUTS[dut] is None:
         cmd, topic = me + ['relay', '--executor', executor], 'relayed'
+        if dut != 'relay':
+            cmd.append('--no-held')
     else:
         config, extra = DUTS[dut]
         cmd = [sys.executable, '-m', 'dcmotor_observer.entry', 'observer', '--executor',
@@ -251,13 +260,13 @@ def one_run(dut: str, executor: str, rate: float, duration: float,
             'cpu_per_sample_us': (cpu1 - cpu0) / max(snk['processed'], 1) * 1e6}
 
 
-def run_all(quick: bool) -> dict:
+def run_all(quick: bool, executors=None, sweep: bool = True) -> dict:
     """Latency and cost at 1 kHz (median of repeats), then the rate sweep, per executor."""
     duration = 2.0 if quick else 10.0
     repeats = 1 if quick else 3
     sweep_s = 1.0 if quick else 3.0
-    rates = () if quick else (2000.0, 3000.0, 5000.0, 7000.0, 10000.0)  # quick: no sweep
-    executors = ('single',) if quick else ('single', 'events')
+    rates = () if quick or not sweep else (2000.0, 3000.0, 5000.0, 7000.0, 10000.0)
+    executors = executors or (('single',) if quick else ('single', 'events'))
     out = {'at_1khz': [], 'runs_1khz': [], 'sweep': [], 'quick': quick}
     for ex in executors:
         runs = {dut: [] for dut in DUTS}
@@ -330,14 +339,15 @@ def table(res: dict) -> list:
                          f'{r["cpu_share"]:.1%} | {r["cpu_per_sample_us"]:.0f} | '
                          f'{r["processed"]}/{r["sent"]} | {mtxt} |')
     lines.append('')
-    lines.append('| executor | node | added p50 [us] | added p99 [us] | CPU per sample, '
-                 'node / relay |')
-    lines.append('|---|---|---|---|---|')
+    lines.append('| executor | node | against | added p50 [us] | added p99 [us] | CPU per '
+                 'sample, node / relay |')
+    lines.append('|---|---|---|---|---|---|')
     for ex in dict.fromkeys(r['executor'] for r in res['at_1khz']):
-        r = by[('relay', ex)]
-        for dut in list(DUTS)[1:]:
-            o = by[(dut, ex)]
-            lines.append(f'| {ex} | {dut} | {o["p50_us"] - r["p50_us"]:.0f} | '
+        for dut in [d for d in DUTS if DUTS[d] is not None]:
+            # the relay with the same messages in: three (CTMS) or joint_states alone
+            base = 'relay, joint_states only' if 'effort' in dut else 'relay'
+            r, o = by[(base, ex)], by[(dut, ex)]
+            lines.append(f'| {ex} | {dut} | {base} | {o["p50_us"] - r["p50_us"]:.0f} | '
                          f'{o["p99_us"] - r["p99_us"]:.0f} | '
                          f'{o["cpu_per_sample_us"] / r["cpu_per_sample_us"]:.2f} |')
     return lines
@@ -357,12 +367,16 @@ def main(argv=None) -> int:
     k.add_argument('--executor', default='single', choices=('single', 'events'))
     r = sub.add_parser('relay')
     r.add_argument('--executor', default='single', choices=('single', 'events'))
+    r.add_argument('--no-held', action='store_true', help='subscribe to joint_states only')
     p.add_argument('--quick', action='store_true', help='short runs (CI)')
+    p.add_argument('--executor', choices=('single', 'events'), action='append',
+                   help='only this executor (repeatable; default both, quick: single)')
+    p.add_argument('--no-sweep', action='store_true', help='1 kHz only, no rate sweep')
     p.add_argument('--json', help='write the raw results here')
     args = p.parse_args(argv)
     if args.role:
         return {'source': source, 'sink': sink, 'relay': relay}[args.role](args)
-    res = run_all(args.quick)
+    res = run_all(args.quick, tuple(args.executor or ()), not args.no_sweep)
     print('\n'.join(table(res)))
     if args.json:
         with open(args.json, 'w') as f:

@@ -85,7 +85,8 @@ def test_benchmarks_quick_mode_writes_a_full_report(tmp_path):
     assert 'filterpy / batch' in text
     # the live part ran three processes per node and filled its rows from real runs
     live = text[text.index('## Live node'):]
-    for node in ('relay', 'observer', 'observer, estimate only', 'observer, current in effort'):
+    for node in ('relay', 'relay, joint_states only', 'observer', 'observer, estimate only',
+                 'observer, current in effort'):
         row = next(line for line in live.splitlines() if line.startswith(f'| single | {node} |'))
         assert 'nan' not in row and '/2000 |' in row, row
     # many joints: real node processes, every estimate of every joint counted
