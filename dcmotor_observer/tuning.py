@@ -31,11 +31,12 @@ for any gain G, the predicted steady-state error of the sampled observer
 variance over every entry of G, subject to the certificate: the error matrix A - GC
 must contract in the design's norm at a rate of at least ``min_rate`` [1/s] (and, in the
 lyapunov norm, with a peak bound <= max_peak). It starts from the Kalman-Bucy gain of
-the continuous model with a prescribed degree of stability (the Riccati equation of
-A + min_rate I, so that every eigenvalue of A - GC lies left of -min_rate), refines it
-on the exact discrete prediction (Nelder-Mead, deterministic), and checks the
-certificate; if the certificate falls short of min_rate, the degree of stability is
-raised and the search repeated. In effect a Kalman filter that keeps its certificate.
+the error dynamics with a prescribed degree of stability (the Riccati equation of
+A + D C + min_rate I, D the injection's output Jacobian, so that every eigenvalue of
+A - GC lies left of -min_rate), certifies it (raising the degree of stability if it
+falls short), and refines it on the exact discrete prediction by BFGS with the exact
+gradient (:func:`dcmotor_observer.noise.variance_gradient`), every step certified.
+Deterministic; in effect a Kalman filter that keeps its certificate (docs/tuning.md).
 
 max_rate: fastest certificate within a bandwidth
 ------------------------------------------------
@@ -280,7 +281,7 @@ def auto_tune(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: f
               maxiter: int = 200) -> ObserverDesign:
     """Return ``design`` with the full gain matrix the module docstring describes.
 
-    The result is cached per design and noise (the search takes about a second).
+    The result is cached per design and noise (the search takes 5 to 20 ms here).
     """
     if not dt > 0:
         raise FieldError('ObserverDesign.dt', dt, 'must be > 0')
