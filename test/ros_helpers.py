@@ -66,14 +66,18 @@ def spin_for(executor: SingleThreadedExecutor, seconds: float) -> None:
 
 
 class NodeProcess:
-    """A node run as its own process, as ``ros2 run`` would (python -m module --ros-args ...)."""
+    """A node run as its own process, as ``ros2 run`` would: through its console script's
+    entry (dcmotor_observer.entry: the BLAS threads bounded, a quiet Ctrl-C while it
+    starts), then the node's main() with ``--ros-args ...``."""
 
     def __init__(self, module: str, *ros_args: str, args=()):
         """Start the process; it inherits this test's ROS_DOMAIN_ID and LOCALHOST range.
 
-        args go before --ros-args (e.g. --executor events), ros_args after it.
+        module: 'observer_node', 'simulator_node' or 'player_node'; args go before
+        --ros-args (e.g. --executor events), ros_args after it.
         """
-        cmd = [sys.executable, '-m', f'dcmotor_observer.nodes.{module}', *args, '--ros-args',
+        entry = module[:-len('_node')] if module.endswith('_node') else module
+        cmd = [sys.executable, '-m', 'dcmotor_observer.entry', entry, *args, '--ros-args',
                *ros_args]
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True,
