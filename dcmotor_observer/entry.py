@@ -29,10 +29,10 @@ from a Python that has already loaded numpy leaves its thread pools as they are 
 sized when numpy loads; threadpoolctl could resize them, but no rosdep key exists for it
 and every process of this package starts here anyway).
 
-While a process starts (importing numpy, scipy and rclpy can take seconds on a busy
-machine), SIGINT and SIGTERM end it at once with status 0 (however many arrive); a
-node's own handlers (:func:`dcmotor_observer.nodes.runner.run`) take over before it
-makes its node.
+While a node process starts (importing numpy, scipy and rclpy can take seconds on a
+busy machine), SIGINT and SIGTERM end it at once with status 0 (however many arrive);
+the node's own handlers (:func:`dcmotor_observer.nodes.runner.run`) take over before it
+makes its node. The verbs (exit status 130) and the demo handle Ctrl-C themselves.
 """
 
 import importlib
@@ -81,29 +81,36 @@ def _quit_while_starting(signum, frame):
     os._exit(0)
 
 
-def start(target: str) -> int:
-    """Bound the threads, import ``module:function`` and return what it returns."""
+def start(target: str, node: bool = False) -> int:
+    """Bound the threads, import ``module:function`` and return what it returns.
+
+    ``node``: a node process (its main() is :func:`dcmotor_observer.nodes.runner.run`,
+    which installs its own handlers before it makes the node): until then a signal ends
+    it at once. The verbs and the demo keep Python's KeyboardInterrupt, which they turn
+    into their own ending (exit status 130; the demo stops its children).
+    """
     bound_threads()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        if signal.getsignal(sig) in (signal.default_int_handler, signal.SIG_DFL):
-            signal.signal(sig, _quit_while_starting)
+    if node:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(sig) in (signal.default_int_handler, signal.SIG_DFL):
+                signal.signal(sig, _quit_while_starting)
     module, _, function = target.partition(':')
     return getattr(importlib.import_module(module), function)()
 
 
 def observer():
     """``ros2 run dcmotor_observer observer``."""
-    return start('dcmotor_observer.nodes.observer_node:main')
+    return start('dcmotor_observer.nodes.observer_node:main', node=True)
 
 
 def simulator():
     """``ros2 run dcmotor_observer simulator``."""
-    return start('dcmotor_observer.nodes.simulator_node:main')
+    return start('dcmotor_observer.nodes.simulator_node:main', node=True)
 
 
 def player():
     """``ros2 run dcmotor_observer player``."""
-    return start('dcmotor_observer.nodes.player_node:main')
+    return start('dcmotor_observer.nodes.player_node:main', node=True)
 
 
 def demo():
