@@ -70,9 +70,9 @@ def bound_threads() -> str:
 
 def _quit_while_starting(signum, frame):
     # Nothing has been written yet, so nothing needs cleaning up: end at once. Raising
-    # SystemExit instead lands in whatever import is running (a library's bare except
-    # swallowed it, and the node started anyway), and the second SIGINT that ros2
-    # launch forwards ms after the terminal's would land in the middle of the exit.
+    # SystemExit instead unwinds whatever import is running and then runs the exit
+    # handlers, and the second SIGINT that ros2 launch forwards ms after the terminal's
+    # lands in the middle of that.
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
