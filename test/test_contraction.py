@@ -120,7 +120,7 @@ def test_discrete_norm_within_exp_mu_dt():
 
 
 def test_forward_euler_breaks_the_contraction_exact_step_does_not():
-    # NOTES.md: with g11 = 1000 and T = 2 ms, 1 - g11 T = -1
+    # docs/derivations.md: with g11 = 1000 and T = 2 ms, 1 - g11 T = -1
     M = np.array([[-1000.0, 0, 1], [0, -2, -0.02], [-1, 0.02, -10]])
     T = 2e-3
     assert np.linalg.norm(np.eye(3) + M * T, 2) >= 1.0

@@ -74,7 +74,7 @@ def test_armature_error_matrix_is_25_and_Q_diagonal_with_26():
 
 
 def test_series_Q_row2_col1_is_minus_half_g12_plus_g21():
-    """NOTES.md: the printed Q has a sign misprint; it is -(g12 + g21)/2."""
+    """docs/derivations.md: the printed Q has a sign misprint; it is -(g12 + g21)/2."""
     m = make_observer_model(SERIES)
     G = np.array([[5.0, 2.0], [3.0, 7.0], [1.0, 4.0]])
     Q = symmetric_part(m.system.error_matrix(G))
@@ -97,7 +97,7 @@ def test_field_error_matrix_40_and_Q_with_41():
 
 
 def test_velocity_row_caps_the_certified_rate_at_minus_Bv_over_J():
-    """NOTES.md: (A - GC)_33 = d for every G, so mu2 >= d."""
+    """docs/derivations.md: (A - GC)_33 = d for every G, so mu2 >= d."""
     rng = np.random.default_rng(4)
     for p in (CTMS, SERIES, FIELD):
         m = make_observer_model(p)

@@ -345,12 +345,16 @@ def test_the_diagnostics_say_when_the_predicted_error_is_too_low(ros):
     def said(lis):
         return [d for d in lis.diags if 'velocity observer' in d.name and
                 'too low' in d.message]
-    obs = ObserverNode(parameter_overrides=overrides('small_servo.yaml'))
-    sim = SimulatorNode(parameter_overrides=overrides('small_servo.yaml',
-                                                      simulator__speed=0.5))
-    lis = Listener()
-    for n in (obs, sim, lis):
-        ros.add_node(n)
+
+    def start(**simulator):
+        nodes = (ObserverNode(parameter_overrides=overrides('small_servo.yaml')),
+                 SimulatorNode(parameter_overrides=overrides(
+                     'small_servo.yaml', simulator__speed=0.5, **simulator)),
+                 Listener())
+        for n in nodes:
+            ros.add_node(n)
+        return nodes
+    obs, sim, lis = start()
     assert spin_until(ros, lambda: obs.estimator.accepted > 2500, 30.0)
     obs.publish_diagnostics()
     spin_for(ros, 0.2)
@@ -359,12 +363,7 @@ def test_the_diagnostics_say_when_the_predicted_error_is_too_low(ros):
         ros.remove_node(n)
         n.destroy_node()
 
-    obs = ObserverNode(parameter_overrides=overrides('small_servo.yaml'))
-    sim = SimulatorNode(parameter_overrides=overrides(
-        'small_servo.yaml', simulator__disturbance_std=0.035, simulator__speed=0.5))
-    lis = Listener()
-    for n in (obs, sim, lis):
-        ros.add_node(n)
+    obs, sim, lis = start(simulator__disturbance_std=0.035)
     assert spin_until(ros, lambda: said(lis), 30.0), [d.message for d in lis.diags[-3:]]
     assert obs.estimator.accepted <= 2500 + 1000  # found within about as many samples
     st = said(lis)[0]
