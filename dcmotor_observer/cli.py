@@ -171,15 +171,8 @@ def _check_out_file(path: str, flag: str) -> None:
 def _write_tuned(path: str, params: dict, cfgs: dict, out: str) -> None:
     """Write the parameter file with each tuned joint's observer.tuned_* values."""
     from . import paramfile
-    from .config import tuned_values
-    values = dict(params)
-    multi = bool(params.get('io.joint_names'))
-    for joint, cfg in cfgs.items():
-        if cfg['observer.tuning'] not in ('auto', 'max_rate'):
-            continue
-        prefix = f'{joint}.' if multi else ''
-        for k, v in tuned_values(cfg.design, cfg.values).items():
-            values[prefix + k] = v
+    from .config import tuned_parameters
+    values = dict(params, **tuned_parameters(cfgs, bool(params.get('io.joint_names'))))
     text = paramfile.dump_values(dict(sorted(values.items())),
                                  header=f'Written by tune --write from {os.path.abspath(path)}')
     paramfile.load_text(text, 'observer', out)  # reads back

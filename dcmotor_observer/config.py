@@ -171,13 +171,30 @@ def tuned_values(design: ObserverDesign, values: Dict[str, Any]) -> Dict[str, An
             'observer.tuned_fingerprint': fingerprint(values)}
 
 
+SEARCHED = ('auto', 'max_rate')  # the tunings whose gains a search finds (and files store)
+
+
+def tuned_parameters(configs: Dict[str, 'Config'], multi: bool) -> Dict[str, Any]:
+    """Return the observer.tuned_* parameters of each searched joint (``<joint>.`` names).
+
+    What ``tune --write``, ``identify`` and the node store: with a matching fingerprint
+    the file then loads without tuning. Joints tuned otherwise are left out.
+    """
+    out = {}
+    for joint, cfg in configs.items():
+        if cfg['observer.tuning'] in SEARCHED:
+            prefix = f'{joint}.' if multi else ''
+            out.update({prefix + k: v for k, v in tuned_values(cfg.design, cfg.values).items()})
+    return out
+
+
 def runs_tuner(values: Dict[str, Any]) -> bool:
     """Return whether building these validated values runs the tuner (not instant).
 
     auto and max_rate tune unless observer.tuned_gains hold for these values (their
     fingerprint matches; the metric's re-check at build is one eigenvalue problem).
     """
-    if values['observer.tuning'] not in ('auto', 'max_rate'):
+    if values['observer.tuning'] not in SEARCHED:
         return False
     return not values['observer.tuned_gains'] or \
         values['observer.tuned_fingerprint'] != fingerprint(values)

@@ -32,7 +32,7 @@ import os
 from typing import Dict, List, Optional
 
 from . import paramfile
-from .config import build, build_joints, tuned_values
+from .config import build, build_joints, tuned_parameters
 from .identify import identify
 from .joints import is_multi, joints_of
 from .replay import params_for, read_samples
@@ -170,10 +170,7 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
         if not cert.contracting:
             raise ValueError(f'identify: the identified design{f" of joint {j}" if j else ""}'
                              f' does not contract ({cert.reason}); nothing was written')
-    for j, cfg in cfgs.items():  # the gains travel with the file: it loads without tuning
-        prefix = f'{j}.' if multi else ''
-        for k, v in tuned_values(cfg.design, cfg.values).items():
-            values[prefix + k] = v
+    values.update(tuned_parameters(cfgs, multi))  # the gains travel with the file
     not_identified = list(dict.fromkeys(n for r, _ in results.values() for n in r.not_identified))
     header = (f'Written by identify from {os.path.abspath(bag)}\n'
               f'seed: {used}\n'

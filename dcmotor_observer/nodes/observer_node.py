@@ -73,7 +73,7 @@ from .conversions import certificate_values, estimate_joint_state, kv, LEVEL_NAM
     SENSOR_QOS, stamp_ns, values_of
 from .params import StartupError
 from .runner import main_for, StopFlag
-from ..config import build, Config, manual_gains_of, runs_tuner, tuned_values
+from ..config import build, Config, manual_gains_of, runs_tuner, tuned_parameters
 from ..joints import joint_values, split_name
 from ..report import disturbance_report, inconsistency, noise_report, optimism
 from ..schema import NODES, per_joint, SCHEMA
@@ -477,13 +477,9 @@ class ObserverNode(Node):
 
     def _write_back(self, configs: Dict[str, Config]) -> None:
         """Store freshly tuned gains in observer.tuned_* (a dump then starts instantly)."""
-        out = []
-        for joint, cfg in configs.items():
-            key = f'{joint}.' if self.multi else ''
-            for name, value in tuned_values(cfg.design, cfg.values).items():
-                kind = Parameter.Type.STRING if isinstance(value, str) \
-                    else Parameter.Type.DOUBLE_ARRAY
-                out.append(Parameter(key + name, kind, value))
+        out = [Parameter(name, Parameter.Type.STRING if isinstance(value, str)
+                         else Parameter.Type.DOUBLE_ARRAY, value)
+               for name, value in tuned_parameters(configs, self.multi).items()]
         if out:
             self._set_later(out)
 
