@@ -88,12 +88,11 @@ LISTENER_PERIOD = 0.2  # [s]: how often the optional topics' subscribers are cou
 class Retune:
     """A parameter change being tuned off the executor, and what it replaces."""
 
-    generation: int
     future: Future
     names: Tuple[str, ...]     # the parameters changed
     previous: Dict[str, Any]   # their values before the change (a rejection restores them)
     samples: int = 0           # samples estimated with the old gains meanwhile
-    outcome: str = ''          # 'applied: ...' or 'rejected: ...'
+    outcome: str = ''          # 'applied (...) ...' or 'rejected (...): ...'
 
 
 def _tune_joints(requests: Dict[str, Dict[str, Any]]) -> Dict[str, tuple]:
@@ -168,7 +167,6 @@ class ObserverNode(Node):
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='retune')
         self.retune: Optional[Retune] = None      # in progress
         self.last_retune: Optional[Retune] = None  # finished
-        self._generation = 0
         self._undo: Optional[Dict[str, Any]] = None  # values a rejection is restoring
 
         qos = SENSOR_QOS
@@ -232,8 +230,7 @@ class ObserverNode(Node):
 
     # ----------------------------------------------------------------- inputs
     def _on_joint_state(self, msg: JointState) -> None:
-        if self.retune is not None and self.retune.future.done():
-            self._finish_retune()
+        self._poll_retune()
         now = self.get_clock().now().nanoseconds
         ns = stamp_ns(msg.header.stamp)
         names, positions, efforts = msg.name, msg.position, msg.effort
@@ -250,8 +247,7 @@ class ObserverNode(Node):
             self._publish(out, ns or now)
 
     def _on_scalar(self, ch: Channel, name: str, msg: Float64) -> None:
-        if self.retune is not None and self.retune.future.done():
-            self._finish_retune()
+        self._poll_retune()
         now = self.get_clock().now().nanoseconds
         ch.rx_counts[name] += 1
         ch.last_rx[name] = now * 1e-9
@@ -435,15 +431,19 @@ class ObserverNode(Node):
     def _start_retune(self, requests: Dict[str, dict], names: List[str],
                       previous: Dict[str, Parameter]) -> None:
         """Tune the joints' new values on the worker; the old gains go on meanwhile."""
-        self._generation += 1
         old = self.retune
         if old is not None:  # superseded: a rejection restores the values before both
             names = list(dict.fromkeys(list(old.names) + names))
             previous = {**previous, **old.previous}
-        self.retune = Retune(self._generation, self._worker.submit(_tune_joints, requests),
-                             tuple(names), previous)
+        self.retune = Retune(self._worker.submit(_tune_joints, requests), tuple(names),
+                             previous)
         self.get_logger().info(f'retune started ({", ".join(names)}): the gains in use '
                                'estimate until the new ones are certified')
+
+    def _poll_retune(self) -> None:
+        """Apply or undo the retune in progress if its tuning has finished (cheap)."""
+        if self.retune is not None and self.retune.future.done():
+            self._finish_retune()
 
     def _finish_retune(self) -> None:
         """Apply a finished retune at this sample boundary, or undo its parameters."""
@@ -491,8 +491,7 @@ class ObserverNode(Node):
     # ------------------------------------------------------------ diagnostics
     def diagnostic_status(self, joint: Optional[str] = None) -> DiagnosticStatus:
         """Return one joint's diagnostic status (default: the first joint)."""
-        if self.retune is not None and self.retune.future.done():
-            self._finish_retune()
+        self._poll_retune()
         ch = self.channels[joint or self.joints[0]]
         now = self.get_clock().now().nanoseconds * 1e-9
         return channel_status(ch, now, self.get_name(), self._diag_period, self.multi,
