@@ -515,7 +515,11 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
 
     moving = _moving(d)
     seg = int(round(LOAD_SEGMENT / d.dt))
-    train_steps = list(range(seg, d.train.stop - seg // 2, seg))
+
+    def load_steps(part: slice) -> List[int]:
+        """Return where the load may step in a part of the data (its own sample counts)."""
+        return list(range(seg, len(range(*part.indices(len(d.t)))) - seg // 2, seg))
+    train_steps = load_steps(d.train)
 
     def design(pr, part, steps=None):
         """Return the filtered outputs and, per output, the filtered regressors (N x p)."""
@@ -555,14 +559,7 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
         return pr, p, r, normal
 
     def objective(x):
-        if not np.all(np.abs(x) < 18):
-            return 1e300
-        out = solve(x, tr)
-        if out is None:
-            return 1e300
-        pr, p, r, _ = out
-        v = _nll(r, pr.S)
-        return v if math.isfinite(v) else 1e300
+        return _solved_nll(solve(x, tr)) if np.all(np.abs(x) < 18) else 1e300
 
     # starts: c from the ratio of acceleration to torque input (rough), b, noise decades
     a_s = np.gradient(d.w_smooth, d.t)
@@ -610,7 +607,7 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
     # honest uncertainty: (c, b) and the friction fitted again on the held-out part alone
     # (the noise kept); beyond what the curvature says, their difference is what the model
     # leaves out (a load that changes inside a segment, the feedback of a velocity loop)
-    test_steps = list(range(seg, len(range(*d.test.indices(len(d.t)))) - seg // 2, seg))
+    test_steps = load_steps(d.test)
     again = _refit_held_out(lambda z: solve(np.concatenate([z, x[2:]]), d.test, test_steps),
                             x[:2])
     if again is not None:
@@ -636,16 +633,19 @@ def _mechanics(d: _Data, result: Identification) -> Dict[str, float]:
     return {'values': out, 'std': stds}
 
 
+def _solved_nll(out) -> float:
+    """Return the innovations' negative log-likelihood of a mechanics solve (1e300: none)."""
+    if out is None:
+        return 1e300
+    pr, _, r, _ = out
+    v = _nll(r, pr.S)
+    return v if math.isfinite(v) else 1e300
+
+
 def _refit_held_out(solve_part, z0: np.ndarray):
     """Return (z, linear weights) of the mechanics fitted again on another part, or None."""
-    def objective(z):
-        out = solve_part(z)
-        if out is None:
-            return 1e300
-        pr, _, r, _ = out
-        v = _nll(r, pr.S)
-        return v if math.isfinite(v) else 1e300
-    res = minimize(objective, z0, method='L-BFGS-B', options={'maxiter': 30, 'eps': 1e-5})
+    res = minimize(lambda z: _solved_nll(solve_part(z)), z0, method='L-BFGS-B',
+                   options={'maxiter': 30, 'eps': 1e-5})
     if not res.fun < 1e299:
         return None
     out = solve_part(res.x)
