@@ -677,8 +677,7 @@ def tuning_speed(quick: bool) -> dict:
     build_joints({k: v for k, v in warm.items() if '.tuned_' not in k}, strict=False)
     for path in sorted(glob.glob(os.path.join(ROOT, 'config', '*.yaml'))):
         params = paramfile.load(path, 'observer')
-        cold = {k: v for k, v in params.items() if '.tuned_' not in k and
-                not k.startswith('observer.tuned_')}
+        cold = {k: v for k, v in params.items() if '.tuned_' not in k}  # no stored gains
         times = []
         for _ in range(rounds):
             tuning_cache.clear()  # each round tunes (the cache serves a process's repeats)
