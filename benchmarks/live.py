@@ -67,7 +67,8 @@ import numpy as np  # noqa: E402, I100, I201
 # subscribes to the estimate alone); the same with the optional topics off; and the servo
 # observer, its current in JointState.effort: one message in, one out, as the relay that
 # subscribes to joint_states alone
-DUTS = {'relay': None, 'relay, joint_states only': None, 'observer': (CONFIG, []),
+DUTS = {'relay': None, 'relay, joint_states only': None,
+        'relay, joint_states only, serialized': None, 'observer': (CONFIG, []),
         'observer, estimate only': (CONFIG, ['-p', 'io.publish_velocity:=false',
                                              '-p', 'io.publish_signal_estimates:=false']),
         'observer, current in effort': (SERVO, ['-p', 'io.current_source:=effort'])}
@@ -183,7 +184,7 @@ def relay(args) -> int:
     def on_js(msg):
         count[0] += 1
         pub.publish(msg)
-    node.create_subscription(JointState, 'joint_states', on_js, qos)
+    node.create_subscription(JointState, 'joint_states', on_js, qos, raw=args.raw)
     diag = node.create_publisher(DiagnosticArray, '/diagnostics', 10)
 
     def report():  # the same once-a-second count the observer publishes
@@ -220,6 +221,8 @@ def one_run(dut: str, executor: str, rate: float, duration: float,
         cmd, topic = me + ['relay', '--executor', executor], 'relayed'
         if dut != 'relay':
             cmd.append('--no-held')
+        if 'serialized' in dut:
+            cmd.append('--raw')
     else:
         config, extra = DUTS[dut]
         cmd = [sys.executable, '-m', 'dcmotor_observer.entry', 'observer', '--executor',
@@ -368,6 +371,7 @@ def main(argv=None) -> int:
     r = sub.add_parser('relay')
     r.add_argument('--executor', default='single', choices=('single', 'events'))
     r.add_argument('--no-held', action='store_true', help='subscribe to joint_states only')
+    r.add_argument('--raw', action='store_true', help='take and publish serialized bytes')
     p.add_argument('--quick', action='store_true', help='short runs (CI)')
     p.add_argument('--executor', choices=('single', 'events'), action='append',
                    help='only this executor (repeatable; default both, quick: single)')

@@ -1136,6 +1136,11 @@ class BagReader:
             fi = _File(path, plain, size, None, '')
             try:
                 with open(plain, 'rb') as f:
+                    head = f.read(len(_MAGIC))
+                    if head != _MAGIC:
+                        raise ValueError(f'bag: {path} is not an MCAP file: ' + (
+                            'it is empty' if not head else
+                            f'it starts with {head!r}, not the MCAP magic {_MAGIC!r}'))
                     fi.summary, fi.why = _read_summary(f, size)
                     if fi.summary is not None:
                         fi.schemas.update(fi.summary.schemas)
@@ -1145,6 +1150,8 @@ class BagReader:
                             record = _parse_or_none(Metadata, f.read(mi.length)[9:])
                             if record is not None:
                                 self._metadata(fi, record)
+            except ValueError:
+                raise
             except Exception as e:  # unreadable: the stream pass reports the damage
                 fi.summary, fi.why = None, f'unreadable summary ({type(e).__name__})'
             if self._mode == 'message':
@@ -1436,7 +1443,13 @@ class BagReader:
             saved = (list(r.warnings), r.backwards, r.late, dict(r.methods))
             for _ in self.messages(topics=[]):
                 pass
+            found = r.warnings[len(saved[0]):]
             r.warnings, r.backwards, r.late, r.methods = saved[0], saved[1], saved[2], saved[3]
+            if not self.report.types:  # nothing readable: say why, not "no topic"
+                why = '; '.join(found or [f'{os.path.basename(fi.path)}: {fi.why}'
+                                          for fi in files if fi.why])
+                raise ValueError(f'bag: {self.path} is damaged, no topic could be read: ' +
+                                 why.replace('; the messages before it are used', ''))
         return dict(self.report.types)
 
     # -- columns

@@ -125,8 +125,13 @@ def joint_state_layout(names: Sequence[str], n_position: int, n_velocity: int,
     return _layout(frame_id, list(names), (n_position, n_velocity, n_effort))
 
 
-def parse_joint_state(data: bytes) -> Optional[JointStateLayout]:
-    """Return the layout of one JointState message, or None if it is not plain CDR_LE."""
+def parse_joint_state(data: bytes, max_trailing: Optional[int] = 8
+                      ) -> Optional[JointStateLayout]:
+    """Return the layout of one JointState message, or None if it is not plain CDR_LE.
+
+    ``max_trailing``: bytes allowed after the last array (None: any; rclpy's own
+    serializer leaves up to 8 of garbage, a bag's message of another type more).
+    """
     try:
         if bytes(data[:2]) != ENCAPSULATION[:2]:
             return None
@@ -166,7 +171,8 @@ def parse_joint_state(data: bytes) -> Optional[JointStateLayout]:
         return None
     layout = _layout(frame_id, names, counts)
     # trailing bytes (a serializer's padding to 4 or 8) are allowed, not anything longer
-    if not layout.size <= len(data) < layout.size + 8:
+    if len(data) < layout.size or (max_trailing is not None and
+                                   len(data) >= layout.size + max_trailing):
         return None
     return layout
 
@@ -227,3 +233,96 @@ def joint_state_columns(layout: JointStateLayout, rows: np.ndarray) -> dict:
         else:
             out[name] = np.zeros((n, 0))
     return out
+
+
+# ----------------------------------------------------------------- one message at a time
+_STAMP = struct.Struct('<iI')
+_F64 = struct.Struct('<d')
+
+
+class JointStateReader:
+    """Decode single JointState messages (the live node's serialized subscription).
+
+    The layout of the last message is kept: a message with the same constant bytes
+    (encapsulation, frame_id, names, lengths; not the padding, which serializers leave
+    uninitialised) is decoded by a few struct calls, with no Python message object.
+    :meth:`read` returns None for bytes this module does not handle (another
+    encapsulation, malformed), which the caller then hands to rclpy's own deserializer.
+    """
+
+    def __init__(self):
+        """Start with no layout."""
+        self._layout: Optional[JointStateLayout] = None
+        self._fixed: Tuple[Tuple[int, int, bytes], ...] = ()
+        self._formats: Tuple[Tuple[struct.Struct, int], ...] = ()
+
+    def _learn(self, data) -> Optional[JointStateLayout]:
+        layout = parse_joint_state(data, max_trailing=None)
+        if layout is None:
+            return None
+        tpl = layout.template.tobytes()
+        fixed, c = [], layout.constant.tolist()
+        start = 0
+        for j in range(1, len(c) + 1):  # runs of consecutive constant bytes
+            if j == len(c) or c[j] != c[j - 1] + 1:
+                fixed.append((c[start], c[j - 1] + 1, tpl[c[start]:c[j - 1] + 1]))
+                start = j
+        self._layout, self._fixed = layout, tuple(fixed)
+        self._formats = tuple((struct.Struct(f'<{k}d'), off)
+                              for k, off in zip(layout.counts, layout.offsets))
+        return layout
+
+    def read(self, data) -> Optional[Tuple[int, Tuple[str, ...], tuple, tuple, tuple]]:
+        """Return (stamp [ns], names, position, velocity, effort) of one message, or None."""
+        layout = self._layout
+        if layout is None or len(data) < layout.size:
+            layout = self._learn(data)
+        else:
+            for a, b, v in self._fixed:
+                if data[a:b] != v:
+                    layout = self._learn(data)
+                    break
+        if layout is None:
+            return None
+        sec, nsec = _STAMP.unpack_from(data, 4)
+        (fp, op), (fv, ov), (fe, oe) = self._formats
+        return (sec * NS + nsec, layout.names, fp.unpack_from(data, op),
+                fv.unpack_from(data, ov), fe.unpack_from(data, oe))
+
+
+class JointStateWriter:
+    """Encode single JointState messages of one name list and array lengths."""
+
+    def __init__(self, names: Sequence[str], n_position: int, n_velocity: int,
+                 n_effort: int, frame_id: str = ''):
+        """Fix the layout (see :func:`joint_state_layout`)."""
+        self.layout = joint_state_layout(names, n_position, n_velocity, n_effort, frame_id)
+        self._template = self.layout.template.tobytes()
+        self._formats = tuple((struct.Struct(f'<{k}d'), off) for k, off in
+                              zip(self.layout.counts, self.layout.offsets) if k)
+        self._which = tuple(j for j, k in enumerate(self.layout.counts) if k)
+
+    def write(self, stamp_ns: int, position: Sequence[float], velocity: Sequence[float],
+              effort: Sequence[float]) -> bytes:
+        """Return the serialized message (stamp [ns]; arrays of the layout's lengths)."""
+        buf = bytearray(self._template)
+        sec, nsec = divmod(stamp_ns, NS)
+        if not -2 ** 31 <= sec < 2 ** 31:
+            raise ValueError('stamp outside builtin_interfaces/Time (int32 seconds)')
+        _STAMP.pack_into(buf, 4, sec, nsec)
+        arrays = (position, velocity, effort)
+        for (fmt, off), j in zip(self._formats, self._which):
+            fmt.pack_into(buf, off, *arrays[j])
+        return bytes(buf)
+
+
+def float64_message(value: float) -> bytes:
+    """Return one serialized std_msgs/Float64."""
+    return ENCAPSULATION + _F64.pack(value)
+
+
+def float64_value(data) -> Optional[float]:
+    """Return the data of one serialized std_msgs/Float64 (None: not plain CDR_LE)."""
+    if len(data) < FLOAT64_SIZE or data[:2] != ENCAPSULATION[:2]:
+        return None
+    return _F64.unpack_from(data, 4)[0]

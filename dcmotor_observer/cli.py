@@ -141,7 +141,7 @@ def _tune(args) -> int:
     except ValueError as e:
         raise ValueError(f'{path}: {e}') from e
     if args.write:
-        _check_out_file(args.write, '--write')
+        check_output('--write', args.write, folder=False)
     if args.joint is not None or not is_multi(params):
         cfgs = {args.joint: load_config(path, args.node, joint=args.joint)}
     else:
@@ -157,15 +157,6 @@ def _tune(args) -> int:
             print(f'{"written":>22}: {args.write} (the tuned gains, their metric and '
                   'fingerprint: it loads without tuning)')
     return max(codes)
-
-
-def _check_out_file(path: str, flag: str) -> None:
-    """Refuse an output file that cannot be written, before any work."""
-    if os.path.isdir(path):
-        raise ValueError(f'{flag}: {path!r} is a folder; give a file name')
-    folder = os.path.dirname(os.path.abspath(path))
-    if os.path.exists(folder) and not os.path.isdir(folder):
-        raise ValueError(f'{flag}: {folder!r} is not a folder')
 
 
 def _write_tuned(path: str, params: dict, cfgs: dict, out: str) -> None:
@@ -259,6 +250,30 @@ def _analyze(args) -> int:
     return 0 if cert.contracting else 1
 
 
+def _existing_ancestor(path: str) -> str:
+    here = os.path.dirname(os.path.abspath(path))
+    while not os.path.exists(here):
+        here = os.path.dirname(here)
+    return here
+
+
+def check_output(flag: str, path: str, folder: bool) -> None:
+    """Check an output path before the work starts (ValueError naming the flag and rule).
+
+    ``folder``: the path is a folder to create or reuse (else a file to write): a file
+    there (a folder there) is refused, and so is a place that cannot be created or written.
+    """
+    if folder and os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f'{flag}: {path!r} is a file, not a folder')
+    if not folder and os.path.isdir(path):
+        raise ValueError(f'{flag}: {path!r} is a folder; give the file to write')
+    base = _existing_ancestor(path)
+    if not os.path.isdir(base):
+        raise ValueError(f'{flag}: {path!r} cannot be created: {base!r} is a file')
+    if not os.access(base, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise ValueError(f'{flag}: {path!r} is not writable')
+
+
 def _simulate(args) -> int:
     from .config import load_config
     from .paths import config_file
@@ -266,6 +281,7 @@ def _simulate(args) -> int:
     from .simulation import simulate
     _positive('--duration', args.duration)
     _positive('--dt', args.dt)
+    check_output('--out', args.out, folder=True)
     cfg = load_config(config_file(args.config), args.node, joint=args.joint)
     dt = args.dt if args.dt is not None else 1.0 / cfg['simulator.rate']
     res = simulate(cfg.design, cfg.scenario(), args.duration, dt, cfg.limits)
@@ -318,8 +334,7 @@ def _replay(args) -> int:
     from .replay import replay
     if args.jobs is not None and args.jobs < 1:
         raise ValueError(f'--jobs: {args.jobs!r} must be an integer >= 1')
-    if os.path.exists(args.out) and not os.path.isdir(args.out):
-        raise ValueError(f'--out: {args.out!r} is a file, not a folder')
+    check_output('--out', args.out, folder=True)
     bags, single = plan(args.bag)
     joints = _joints_to_replay(bags, args)
     if single and len(joints[0]) == 1:
@@ -345,6 +360,7 @@ def _record(args) -> int:
     from .paths import config_file
     from .record import record
     _positive('--duration', args.duration)
+    check_output('--out', args.out, folder=True)
     _emit(record(config_file(args.config), args.duration, args.out, node=args.node),
           False, _print_summary)
     return 0
@@ -352,6 +368,7 @@ def _record(args) -> int:
 
 def _identify(args) -> int:
     from .identify_bag import identify_bag
+    check_output('--out', args.out, folder=False)
     s = identify_bag(args.bag, args.out, args.config, args.model, args.hold_out,
                      args.joint_topic, args.node, args.joint)
     _emit(s, args.json, _print_summary)

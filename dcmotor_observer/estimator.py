@@ -46,6 +46,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 import math
 from operator import mul
+import sys
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -157,9 +158,30 @@ class Rules:
             rules.append(Rule(name, 'out_of_range', limits.magnitude_limit(name)))
         rules += [Rule(name, 'near_zero', limits.min_abs_current) for name in needs_nonzero]
         self.rules: Tuple[Rule, ...] = tuple(rules)
+        # the same rules as bounds lo <= |v| <= hi per signal (NaN fails both, inf the
+        # upper one; t: finite), so that a good sample passes in one comparison each
+        low = {r.signal: r.bound for r in rules if r.kind == 'near_zero'}
+        high = {r.signal: r.bound for r in rules if r.kind == 'out_of_range'}
+        high['t'] = sys.float_info.max
+        self._bounds = tuple((name, low.get(name, 0.0), high[name])
+                             for name in dict.fromkeys(('t',) + self.required + tuple(low)))
+        self._load_bound = high['load_torque']
 
     def first_failure(self, sample: Dict[str, float]) -> Optional[str]:
         """Return the reason one sample (plain floats) is skipped, or None."""
+        try:
+            for name, lo, hi in self._bounds:
+                if not lo <= abs(sample[name]) <= hi:
+                    break
+            else:
+                load = sample.get('load_torque', 0.0)
+                if abs(load) <= self._load_bound:
+                    return None
+        except KeyError:  # a missing signal: the rules name it
+            pass
+        return self._first_failure(sample)
+
+    def _first_failure(self, sample: Dict[str, float]) -> Optional[str]:
         for rule in self.rules:
             if rule.signal not in sample:
                 if rule.kind == 'missing':
@@ -478,6 +500,7 @@ class ResidualMonitor:
         self._sigma = tuple(self.sigma.tolist())  # the per-sample path: plain floats
         self.alpha = -math.expm1(-settings.sample_period / settings.window)
         self.beta = -math.expm1(-settings.sample_period / settings.consistency_window)
+        self._log_a, self._log_b = math.log1p(-self.alpha), math.log1p(-self.beta)
         self.fill = max(1, int(round(settings.consistency_window / settings.sample_period)))
         self.state = MonitorState(last_ratio=(0.0,) * m, window_ratio=(0.0,) * m,
                                   max_window_ratio=(0.0,) * m)
@@ -540,8 +563,8 @@ class ResidualMonitor:
         a, bb = self.alpha, self.beta
         ema, slow, sums = self._ema, self._slow, self.sums
         self._count += 1
-        corr = -math.expm1(self._count * math.log1p(-a))
-        slow_corr = -math.expm1(self._count * math.log1p(-bb))
+        corr = -math.expm1(self._count * self._log_a)
+        slow_corr = -math.expm1(self._count * self._log_b)
         ratio, slow_ratio = [], []
         for j, (rj, sj) in enumerate(zip(residual, self._sigma)):
             x = rj / sj
@@ -573,13 +596,12 @@ class ResidualMonitor:
                      dt if qualifies else 0.0,
                      self.s.torque_per_residual * self._mean if qualifies else None)
 
-    def _slow_record(self, slow_ratio: Sequence[float], time_added: float,
+    def _slow_record(self, slow_ratio: List[float], time_added: float,
                      filled: bool) -> None:
         st = self.state
-        st.window_ratio = tuple(float(x) for x in slow_ratio)
+        st.window_ratio = tuple(slow_ratio)
         if filled:
-            st.max_window_ratio = tuple(max(a, float(b)) for a, b in
-                                        zip(st.max_window_ratio, slow_ratio))
+            st.max_window_ratio = tuple(map(max, st.max_window_ratio, slow_ratio))
         st.optimistic_time += time_added
 
     def update_block(self, t: np.ndarray, R: np.ndarray) -> None:
@@ -615,7 +637,7 @@ class ResidualMonitor:
         self.sums = [x + float(v) for x, v in zip(self.sums, Q.sum(axis=0))]
         self.judged += len(tj)
         peak_slow = np.max(slow_ratio[filled], axis=0) if filled.any() else None
-        self._slow_record(slow_ratio[-1], float(np.sum(dtj[over])), False)
+        self._slow_record(slow_ratio[-1].tolist(), float(np.sum(dtj[over])), False)
         if peak_slow is not None:
             self.state.max_window_ratio = tuple(max(a_, float(b_)) for a_, b_ in
                                                 zip(self.state.max_window_ratio, peak_slow))

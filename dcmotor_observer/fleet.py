@@ -124,13 +124,20 @@ def plan(args: Sequence[str]) -> Tuple[List[str], bool]:
 
 
 def out_names(bags: Sequence[str]) -> List[str]:
-    """Return one output folder name per bag: its name, made unique with _2, _3, ..."""
-    seen: Dict[str, int] = {}
-    out = []
-    for b in bags:
-        name = bag_name(b)
-        seen[name] = seen.get(name, 0) + 1
-        out.append(name if seen[name] == 1 else f'{name}_{seen[name]}')
+    """Return one output folder name per bag: its name, made unique with _2, _3, ...
+
+    A bag keeps its own name unless an earlier bag has it; a renamed bag never takes the
+    name of another bag (``a/run``, ``b/run``, ``c/run_2``: run, run_3, run_2).
+    """
+    own = [bag_name(b) for b in bags]
+    natural, taken, out = set(own), set(), []
+    for name in own:
+        candidate, k = name, 1
+        while candidate in taken or (candidate != name and candidate in natural):
+            k += 1
+            candidate = f'{name}_{k}'
+        taken.add(candidate)
+        out.append(candidate)
     return out
 
 

@@ -206,3 +206,52 @@ def test_tune_json_is_strict_json_when_the_gains_do_not_contract(tmp_path):
         raise AssertionError(f'not JSON: {constant}')
     out = json.loads(p.stdout, parse_constant=refuse)
     assert out['contracting'] is False and out['peak_bound'] == 'inf'
+
+
+def test_every_output_is_checked_before_the_work_starts(tmp_path):
+    """A folder given as a file (or a file as a folder, or a place under a file) is refused
+    at once, naming the flag: the bag below does not even exist, the --out is reported."""
+    a_file = tmp_path / 'taken'
+    a_file.write_text('x')
+    cases = [
+        (('identify', str(tmp_path / 'no.mcap'), '--out', str(tmp_path)), 'is a folder'),
+        (('replay', str(tmp_path / 'no.mcap'), '--out', str(a_file)), 'is a file'),
+        (('simulate', 'ctms_pm_motor', '--duration', '1', '--out', str(a_file)), 'is a file'),
+        (('record', 'small_servo', '--duration', '1', '--out', str(a_file / 'bag')),
+         'cannot be created'),
+        (('tune', 'small_servo', '--write', str(tmp_path)), 'is a folder'),
+    ]
+    for args, why in cases:
+        p = _run(*args, check=False)
+        assert p.returncode == 2, (args, p.stderr)
+        flag = '--write' if 'tune' in args else '--out'
+        assert f'{flag}: ' in p.stderr and why in p.stderr, (args, p.stderr)
+    assert a_file.read_text() == 'x'
+
+
+def test_fleet_outputs_never_collide():
+    from dcmotor_observer.fleet import out_names
+    bags = ['a/run', 'b/run', 'c/run_2', 'd/run.mcap', 'e/run_3', 'f/other']
+    names = out_names(bags)
+    assert len(set(names)) == len(bags), names
+    assert names[0] == 'run' and names[2] == 'run_2' and names[4] == 'run_3'
+    assert names[5] == 'other' and names[1].startswith('run_') and names[3].startswith('run_')
+
+
+def test_a_file_that_is_not_mcap_or_is_cut_says_so(tmp_path):
+    """Not "a bag with no topics": what the file is, and where it breaks."""
+    real = next(os.path.join(ROOT, 'test', 'data', 'ros2_record', f) for f in
+                sorted(os.listdir(os.path.join(ROOT, 'test', 'data', 'ros2_record')))
+                if f.endswith('.mcap'))
+    with open(real, 'rb') as f:
+        data = f.read()
+    cases = {'text.mcap': (b'not a bag at all\n', 'is not an MCAP file: it starts with'),
+             'empty.mcap': (b'', 'is not an MCAP file: it is empty'),
+             'cut.mcap': (data[:40], 'is damaged, no topic could be read'),
+             'cut3k.mcap': (data[:3000], 'runs past the end of the file')}
+    for name, (content, why) in cases.items():
+        (tmp_path / name).write_bytes(content)
+        for verb, out in (('replay', str(tmp_path / 'o')), ('identify', str(tmp_path / 'i.yaml'))):
+            p = _run(verb, str(tmp_path / name), '--out', out, check=False)
+            assert p.returncode == 2 and why in p.stderr, (name, verb, p.stderr)
+            assert 'needed by this observer' not in p.stderr, p.stderr

@@ -17,12 +17,15 @@
 import math
 import os
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
 from conftest import CONFIG
 from dcmotor_observer.paths import config_file
 from dcmotor_observer.profiles import Profile
+
+NS = 1_000_000_000
 
 
 @pytest.mark.parametrize('kind,t,value', [
@@ -68,15 +71,56 @@ def test_stamps_round_trip_through_builtin_time():
         assert stamp_ns(to_stamp(ns)) == ns
 
 
-def test_the_estimate_message_carries_what_the_model_estimates():
-    from dcmotor_observer.nodes.conversions import estimate_joint_state
-    m = estimate_joint_state(1_500_000_000, 'j', {'velocity': 2.0, 'position': 1.0,
-                                                  'load_torque': 0.5})
-    assert (m.header.stamp.sec, m.header.stamp.nanosec) == (1, 500_000_000)
-    assert list(m.position) == [1.0] and list(m.velocity) == [2.0]
-    assert list(m.effort) == [0.5] and list(m.name) == ['j']
-    m = estimate_joint_state(5, 'j', {'velocity': 2.0})
-    assert list(m.position) == [] and list(m.effort) == []
+_NAME = st.text(st.characters(min_codepoint=1, max_codepoint=0x2FFF), max_size=9)
+
+
+@settings(max_examples=150, deadline=None)
+@given(names=st.lists(_NAME, max_size=3), frame=_NAME, data=st.data(),
+       stamp=st.integers(-2 ** 31 * NS, 2 ** 31 * NS - 1))
+def test_single_joint_states_read_and_write_as_rclpy_serializes(names, frame, data, stamp):
+    """The live node's CDR codec: rclpy's bytes in (garbage padding and all), rclpy's out."""
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+    from dcmotor_observer.cdr import JointStateReader, JointStateWriter
+    n = len(names)
+    arrays = [data.draw(st.sampled_from([[], st.lists(st.floats(), min_size=n, max_size=n)]))
+              for _ in range(3)]
+    arrays = [a if isinstance(a, list) else data.draw(a) for a in arrays]
+    m = JointState(name=names, position=arrays[0], velocity=arrays[1], effort=arrays[2])
+    m.header.frame_id = frame
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, NS)
+    reader = JointStateReader()
+    for _ in range(2):  # learning the layout, then reusing it
+        got = reader.read(serialize_message(m))
+        assert got is not None
+        ns, got_names, *got_arrays = got
+        assert ns == stamp and list(got_names) == names
+        for a, b in zip(got_arrays, arrays):
+            assert np.array_equal(a, b, equal_nan=True) and len(a) == len(b)
+    out = JointStateWriter(names, *map(len, arrays), frame_id=frame).write(stamp, *arrays)
+    back = deserialize_message(out, JointState)
+    assert list(back.name) == names and back.header.frame_id == frame
+    assert back.header.stamp.sec * NS + back.header.stamp.nanosec == stamp
+    for a, b in zip((back.position, back.velocity, back.effort), arrays):
+        assert np.array_equal(a, b, equal_nan=True) and len(a) == len(b)
+
+
+def test_the_reader_relearns_another_layout_and_declines_big_endian():
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+    from dcmotor_observer.cdr import float64_message, float64_value, JointStateReader
+    reader = JointStateReader()
+    a = JointState(name=['a'], position=[1.0])
+    b = JointState(name=['b', 'c'], position=[2.0, 3.0], effort=[4.0, 5.0])
+    assert reader.read(serialize_message(a))[1:3] == (('a',), (1.0,))
+    assert reader.read(serialize_message(b))[1:] == (('b', 'c'), (2.0, 3.0), (), (4.0, 5.0))
+    assert reader.read(serialize_message(a))[1] == ('a',)
+    big = b'\x00\x00' + serialize_message(a)[2:]  # CDR_BE: left to rclpy's deserializer
+    assert reader.read(big) is None
+    assert float64_value(b'\x00\x00\x00\x00' + bytes(8)) is None
+    assert float64_value(serialize_message(Float64(data=-2.5))) == -2.5
+    assert deserialize_message(float64_message(0.25), Float64).data == 0.25
 
 
 def test_diagnostic_values_are_strings_with_six_digits():

@@ -12,15 +12,14 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""Message <-> core conversions: stamps to seconds, estimates and certificates to messages."""
+"""Message <-> core conversions: stamps to seconds, certificates and reports to messages."""
 
 import math
-from typing import Dict, List, Optional
+from typing import Dict, List
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
 
 from ..errors import eigenvalues_text
 from ..stream import NS
@@ -40,27 +39,6 @@ def stamp_ns(stamp: Time) -> int:
 def to_stamp(ns: int) -> Time:
     """Return integer nanoseconds as builtin_interfaces/Time."""
     return Time(sec=int(ns // NS), nanosec=int(ns % NS))
-
-
-def estimate_joint_state(ns: int, joint: str, physical: Dict[str, float],
-                         msg: Optional[JointState] = None) -> JointState:
-    """Return the estimate as JointState: position (if estimated), velocity, effort = load.
-
-    effort carries the estimated load torque [N*m] when the load is
-    estimated, else it is empty. The sensorless (field-controlled) observer
-    estimates no position: position is then empty. ``msg``, if given, is filled
-    and returned (a publisher copies a message when it publishes it).
-    """
-    msg = JointState() if msg is None else msg
-    msg.header.stamp.sec = int(ns // NS)
-    msg.header.stamp.nanosec = int(ns % NS)
-    msg.name = [joint]
-    if 'position' in physical:
-        msg.position = [float(physical['position'])]
-    msg.velocity = [float(physical['velocity'])]
-    if 'load_torque' in physical:
-        msg.effort = [float(physical['load_torque'])]
-    return msg
 
 
 def kv(key: str, value) -> KeyValue:

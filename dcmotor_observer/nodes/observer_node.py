@@ -58,21 +58,23 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 import functools
 import math
+import time
 from typing import Any, Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from . import params
-from .conversions import certificate_values, estimate_joint_state, kv, LEVEL_NAMES, \
-    SENSOR_QOS, stamp_ns, values_of
+from .conversions import certificate_values, kv, LEVEL_NAMES, SENSOR_QOS, stamp_ns, values_of
 from .params import StartupError
 from .runner import main_for, StopFlag
+from ..cdr import float64_message, float64_value, JointStateReader, JointStateWriter
 from ..config import build, Config, manual_gains_of, runs_tuner, tuned_parameters
 from ..joints import joint_values, split_name
 from ..report import disturbance_report, inconsistency, noise_report, optimism
@@ -175,18 +177,24 @@ class ObserverNode(Node):
         for ch in self.channels.values():
             for name in ch.stream.held_topics:
                 self.create_subscription(Float64, ch.topic(name),
-                                         functools.partial(self._on_scalar, ch, name), qos)
+                                         functools.partial(self._on_scalar, ch, name), qos,
+                                         raw=True)
         self._joint_channels = [ch for ch in self.channels.values()
                                 if ch.stream.trigger_topic == JOINT_TOPIC]
         for ch in self.channels.values():
             trigger = ch.stream.trigger_topic
             if trigger != JOINT_TOPIC:
                 self.create_subscription(Float64, ch.topic(trigger),
-                                         functools.partial(self._on_scalar, ch, trigger), qos)
+                                         functools.partial(self._on_scalar, ch, trigger), qos,
+                                         raw=True)
         if self._joint_channels:
-            self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, qos)
+            # serialized: decoded by cdr.JointStateReader (1 us, rclpy's message ~13 us)
+            self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, qos,
+                                     raw=True)
+        self._reader = JointStateReader()
+        self._node_clock = self.get_clock()
+        self._writers: Dict[tuple, JointStateWriter] = {}  # (names, lengths) -> writer
         self._pub_estimate = self.create_publisher(JointState, 'estimate', qos)
-        self._out, self._out_estimate = Float64(), JointState()  # reused: publish copies
         self._listened: Dict[str, bool] = {}  # optional topic -> has a subscriber
         if not self.multi:
             self._pub_velocity = self.create_publisher(Float64, 'velocity', qos)
@@ -229,11 +237,21 @@ class ObserverNode(Node):
         return [n for n in ESTIMATED_SIGNALS if n in phys]
 
     # ----------------------------------------------------------------- inputs
-    def _on_joint_state(self, msg: JointState) -> None:
+    def _now_ns(self) -> int:
+        """Return the node clock's time [ns] (the system's while no /clock drives it)."""
+        clock = self._node_clock
+        return clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
+
+    def _on_joint_state(self, data: bytes) -> None:
         self._poll_retune()
-        now = self.get_clock().now().nanoseconds
-        ns = stamp_ns(msg.header.stamp)
-        names, positions, efforts = msg.name, msg.position, msg.effort
+        now = self._now_ns()
+        got = self._reader.read(data)
+        if got is not None:
+            ns, names, positions, _, efforts = got
+        else:  # another encapsulation (big endian, XCDR2): rclpy's own deserializer
+            msg = deserialize_message(data, JointState)
+            ns, names, positions, efforts = \
+                stamp_ns(msg.header.stamp), msg.name, msg.position, msg.effort
         out = []
         for ch in self._joint_channels:
             ch.rx_counts[JOINT_TOPIC] += 1
@@ -246,12 +264,15 @@ class ObserverNode(Node):
         if out:
             self._publish(out, ns or now)
 
-    def _on_scalar(self, ch: Channel, name: str, msg: Float64) -> None:
+    def _on_scalar(self, ch: Channel, name: str, data: bytes) -> None:
         self._poll_retune()
-        now = self.get_clock().now().nanoseconds
+        now = self._now_ns()
         ch.rx_counts[name] += 1
         ch.last_rx[name] = now * 1e-9
-        sample = ch.stream.scalar(name, msg.data, now)
+        value = float64_value(data)
+        if value is None:  # not CDR little endian: rclpy's own deserializer
+            value = deserialize_message(data, Float64).data
+        sample = ch.stream.scalar(name, value, now)
         if sample is not None:
             phys = ch.stream.process_one(sample)
             if phys is not None:
@@ -266,30 +287,37 @@ class ObserverNode(Node):
             self.retune.samples += 1
         if not self.multi:
             ch, phys = estimates[0]
-            cfg, out = ch.cfg, self._out
-            listened = self._listened
+            cfg, listened = ch.cfg, self._listened
             if cfg['io.publish_velocity'] and listened['velocity']:
-                out.data = phys['velocity']
-                self._pub_velocity.publish(out)
-            self._pub_estimate.publish(estimate_joint_state(ns, ch.joint, phys,
-                                                            self._out_estimate))
+                self._pub_velocity.publish(float64_message(phys['velocity']))
             if cfg['io.publish_signal_estimates']:
                 for name, pub in self._pub_scalar.items():
                     if listened[name]:
-                        out.data = phys[name]
-                        pub.publish(out)
+                        pub.publish(float64_message(phys[name]))
+            position = (phys['position'],) if 'position' in phys else ()
+            effort = (phys['load_torque'],) if 'load_torque' in phys else ()
+            self._pub_estimate.publish(self._writer((ch.joint,), len(position), len(effort))
+                                       .write(ns, position, (phys['velocity'],), effort))
             return
-        msg = self._out_estimate
-        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // NS, ns % NS
-        msg.name = [ch.joint for ch, _ in estimates]
         # an array is filled only when every joint has it (JointState: empty or full)
         physical = [phys for _, phys in estimates]
-        msg.position = [p['position'] for p in physical] \
-            if all('position' in p for p in physical) else []
-        msg.velocity = [p['velocity'] for p in physical]
-        msg.effort = [p['load_torque'] for p in physical] \
-            if all('load_torque' in p for p in physical) else []
-        self._pub_estimate.publish(msg)
+        position = [p['position'] for p in physical] \
+            if all('position' in p for p in physical) else ()
+        effort = [p['load_torque'] for p in physical] \
+            if all('load_torque' in p for p in physical) else ()
+        names = tuple(ch.joint for ch, _ in estimates)
+        self._pub_estimate.publish(self._writer(names, len(position), len(effort)).write(
+            ns, position, [p['velocity'] for p in physical], effort))
+
+    def _writer(self, names: Tuple[str, ...], n_position: int,
+                n_effort: int) -> JointStateWriter:
+        """Return the serializer of estimates of these joints (velocity of each)."""
+        key = (names, n_position, n_effort)
+        writer = self._writers.get(key)
+        if writer is None:
+            writer = self._writers[key] = JointStateWriter(names, n_position, len(names),
+                                                           n_effort)
+        return writer
 
     def _on_reset(self, request, response, joints: Optional[Tuple[str, ...]] = None):
         """Re-initialise the joints (all by default); the response says how each went."""
