@@ -17,8 +17,10 @@
     python benchmarks/live.py [--quick] [--json OUT]
 
 The nodes under test (DUT) publish one JointState per trigger: the relay republishes the
-trigger message as it came, the observer publishes its estimate (and velocity and
-estimate/armature_current to their subscribers, of which the sink is none). The relay and
+trigger message as it came (as an rclpy message, or serialized bytes: ``--raw``, which is
+how the observer node takes joint_states and publishes its estimate), the observer
+publishes its estimate (and velocity and estimate/armature_current to their subscribers,
+of which the sink is none). The relay and
 the CTMS observer subscribe to joint_states, armature_current and armature_voltage (three
 messages in per sample); the relay "joint_states only" and the servo observer with its
 current in JointState.effort to joint_states alone (one in, one out), and each observer
@@ -347,12 +349,15 @@ def table(res: dict) -> list:
     lines.append('|---|---|---|---|---|---|')
     for ex in dict.fromkeys(r['executor'] for r in res['at_1khz']):
         for dut in [d for d in DUTS if DUTS[d] is not None]:
-            # the relay with the same messages in: three (CTMS) or joint_states alone
-            base = 'relay, joint_states only' if 'effort' in dut else 'relay'
-            r, o = by[(base, ex)], by[(dut, ex)]
-            lines.append(f'| {ex} | {dut} | {base} | {o["p50_us"] - r["p50_us"]:.0f} | '
-                         f'{o["p99_us"] - r["p99_us"]:.0f} | '
-                         f'{o["cpu_per_sample_us"] / r["cpu_per_sample_us"]:.2f} |')
+            # the relay with the same messages in: three (CTMS) or joint_states alone, as
+            # rclpy messages (what a relay is written as) and serialized (as the observer)
+            bases = ('relay, joint_states only', 'relay, joint_states only, serialized') \
+                if 'effort' in dut else ('relay',)
+            for base in bases:
+                r, o = by[(base, ex)], by[(dut, ex)]
+                lines.append(f'| {ex} | {dut} | {base} | {o["p50_us"] - r["p50_us"]:.0f} | '
+                             f'{o["p99_us"] - r["p99_us"]:.0f} | '
+                             f'{o["cpu_per_sample_us"] / r["cpu_per_sample_us"]:.2f} |')
     return lines
 
 
