@@ -70,7 +70,7 @@ from .config import Config, config_of
 from .joints import is_multi, joints_of
 from .paths import config_file
 from .record import CONFIG_KEY, FLOAT, JOINT
-from .report import disturbance_report, inconsistency, noise_report, optimism
+from .report import disturbance_report, inconsistency, losses, noise_report, optimism
 from .stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
 BLOCK = 20000  # samples per Estimator.process call (both methods)
@@ -869,11 +869,13 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
         warnings.append(too_low)
     if not cert.contracting:
         warnings.append(f'the gains do not contract: {cert.reason}')
+    warnings += losses(stream.counts, summary.n, est.counts.missing, cfg.limits.sample_period)
     s = {
         'bag': bag, 'config': used, **({'joint': joint} if joint else {}),
         'observer': cfg.design.model.name,
         'messages_read': source.messages, 'samples_estimated': summary.n,
         'skipped': dict(sorted(stream.counts.items())),
+        'samples_missing_by_stamps': est.counts.missing,
         'events': dict(sorted(est.events.items())),
         'duration [s]': ((rep.end_ns or 0) - (rep.start_ns or 0)) / 1e9,
         **summary.errors(),

@@ -18,14 +18,40 @@
   unmodelled torque of ``observer.disturbance_torque`` can cause (docs/tuning.md);
 * :func:`noise_report`: the velocity error the declared noise predicts;
 * :func:`inconsistency`: the residual monitor's finding in words, with a hint;
-* :func:`optimism`: its slow check: the predicted errors too low, and by how much.
+* :func:`optimism`: its slow check: the predicted errors too low, and by how much;
+* :func:`losses`: the samples a whole run skipped or never got, when they are many.
 """
 
 import math
-from typing import Dict, Optional
+from typing import Dict, List, Mapping, Optional
 
 from .contraction import Certificate
 from .estimator import MonitorSettings, MonitorState
+
+
+LOSS_SHARE = 0.01  # a run that skipped or missed more of its samples than this warns
+
+
+def losses(skipped: Mapping[str, int], accepted: int, missing: int, sample_period: float,
+           share: float = LOSS_SHARE) -> List[str]:
+    """Return warnings for a run that skipped, or never got, more than ``share`` of its samples.
+
+    ``skipped``: reason -> count; ``missing``: the samples the stamps say never arrived
+    (steps over 1.5 sample periods). The estimates then cover only part of the run.
+    """
+    out = []
+    n_skipped = sum(skipped.values())
+    total = accepted + n_skipped
+    if total and n_skipped > share * total:
+        most = ', '.join(f'{r}: {n}' for r, n in sorted(skipped.items(), key=lambda kv: -kv[1])
+                         [:3])
+        out.append(f'{n_skipped / total:.1%} of the samples were skipped ({most}); the '
+                   'estimates cover only the rest')
+    if missing > share * (accepted + n_skipped + missing):
+        out.append(f'{missing} samples ({missing / (total + missing):.1%}) are missing by the '
+                   f'stamps (steps over 1.5 x observer.sample_period = {sample_period:g} s): '
+                   "lost before the recording, or sample_period is not the drive's period")
+    return out
 
 
 def disturbance_torque(config) -> float:

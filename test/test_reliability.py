@@ -242,3 +242,39 @@ def test_replay_without_a_config_says_which_it_used_and_warns_when_it_does_not_f
                plots=False, progress=False)
     assert s['config'].endswith('series_chiasson_mehta.yaml')
     assert any('does not fit the measurements' in w for w in s['warnings']), s['warnings']
+
+
+def test_a_replay_that_skipped_or_missed_many_samples_warns(tmp_path):
+    """Half the joint_states stamped back (skipped as backwards_stamp) and one in ten of the
+    rest lost: the summary counts both and warns; the clean bag warns of neither."""
+    from dcmotor_observer.bag import BagReader, BagWriter
+    from dcmotor_observer.cdr import JointStateReader, JointStateWriter
+    from dcmotor_observer.record import record
+    from dcmotor_observer.replay import replay
+    bag = str(tmp_path / 'servo')
+    record(config_path('small_servo.yaml'), 2.0, bag)
+    clean = replay(bag, str(tmp_path / 'o1'), plots=False, progress=False)
+    assert not [w for w in clean['warnings'] if 'skipped' in w or 'missing by' in w], \
+        clean['warnings']
+    assert clean['samples_missing_by_stamps'] == 0
+    hostile = str(tmp_path / 'hostile')
+    reader, k = JointStateReader(), 0
+    with BagWriter(hostile, BagReader(bag).report.custom_data) as w:
+        for m in BagReader(bag).messages():
+            if m.topic.endswith('joint_states'):
+                k += 1
+                ns, names, *arrays = reader.read(m.data)
+                if k % 2:
+                    data = JointStateWriter(names, *map(len, arrays)).write(ns - 2_000_000,
+                                                                            *arrays)
+                    w.write_raw(m.topic, m.msgtype, data, m.log_time)
+                elif k % 20:  # one in ten of the others never arrives
+                    w.write_raw(m.topic, m.msgtype, m.data, m.log_time)
+                continue
+            w.write_raw(m.topic, m.msgtype, m.data, m.log_time)
+    s = replay(hostile, str(tmp_path / 'o2'), plots=False, progress=False)
+    assert s['skipped'].get('backwards_stamp', 0) > 0.3 * k
+    assert s['samples_missing_by_stamps'] > 0.03 * k
+    text = ' '.join(s['warnings'])
+    assert 'of the samples were skipped (backwards_stamp' in text, s['warnings']
+    assert 'missing by the stamps' in text, s['warnings']
