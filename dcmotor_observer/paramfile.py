@@ -208,6 +208,9 @@ def check_value(spec: ParamSpec, value: Any) -> Any:
             raise bad('does not fit a 64-bit integer')
     elif spec.type is float:
         if isinstance(value, bool) or not isinstance(value, float):
+            if isinstance(value, bool):  # YAML's true/yes/on and false/no/off
+                raise bad('is a boolean (YAML reads true, yes, on as one); ROS 2 declares '
+                          f'{spec.name} as a double: write a number such as 1.0')
             if isinstance(value, int):
                 raise bad(f'is an integer; ROS 2 declares {spec.name} as a double: write '
                           f'{float(value)!r}')
