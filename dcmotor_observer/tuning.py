@@ -56,7 +56,7 @@ import numpy as np
 
 from .contraction import balancing_weights, log_norm, lyapunov_metric, peak_bound_of, \
     transformed
-from .design import ObserverDesign
+from .design import MAX_GAIN, ObserverDesign
 from .errors import FieldError
 from .linalg import solve_continuous_are
 from .motors import field_closed_form, ObserverModel
@@ -138,8 +138,18 @@ class _Region:
         self.searches = 0  # metric searches (the warm metric did not do)
 
     def inside(self, G: np.ndarray) -> bool:
+        return self.outside(G) is None
+
+    def outside(self, G: np.ndarray) -> Optional[str]:
+        """Return why G's eigenvalues are outside the region (None: inside)."""
         eig = np.linalg.eigvals(self.design.system.error_matrix(G))
-        return bool(np.max(eig.real) < -self.min_rate and np.max(np.abs(eig)) <= self.nyquist)
+        if np.max(np.abs(eig)) > self.nyquist:
+            return (f'the gains that fast put an eigenvalue of A - GC at |lambda| = '
+                    f'{np.max(np.abs(eig)):.4g} 1/s, beyond pi/dt = {self.nyquist:.4g} 1/s of '
+                    'the sample period')
+        if np.max(eig.real) >= -self.min_rate:
+            return f'the slowest eigenvalue of A - GC is at {np.max(eig.real):.4g} 1/s'
+        return None
 
     def certified(self, G: np.ndarray) -> bool:
         d = self.design
@@ -245,6 +255,16 @@ def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: 
                          f'measured, so (A - GC)_vv = -Bv/J = {-cap:.4g} 1/s for every G and '
                          f'the rate is at most {cap:.4g} 1/s; use certificate_norm: lyapunov '
                          'or a lower observer.min_rate')
+    std = np.asarray(noise.output_std, dtype=float)
+    for name, sj in zip(system.output_names, std):
+        if not sj > 0:
+            source = ('sensors.position_noise_std or sensors.encoder_counts_per_rev'
+                      if name == 'position' else 'sensors.current_noise_std')
+            raise FieldError('ObserverDesign.tuning', 'auto',
+                             f'needs the noise of every measured output, and that of {name} '
+                             f'({"the position" if name == "position" else "from a current"}) is '
+                             f'{sj:g}: auto weighs each measurement by its noise; declare it '
+                             f'({source}), or use tuning paper or manual')
     region = _Region(design, min_rate, dt)
     last = None
     for attempt in range(8):
@@ -255,17 +275,40 @@ def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: 
                 break  # the degree of stability asked is past what the Riccati solver takes
             raise FieldError('ObserverDesign.tuning', 'auto',
                              f'found no Kalman-Bucy gain for this model and noise ({e})') from e
-        if np.all(np.isfinite(G0)) and region.inside(G0) and region.certified(G0):
+        outside = region.outside(G0) if np.all(np.isfinite(G0)) else 'non-finite gains'
+        if outside is None and region.certified(G0):
             G = _refine(system, G0, dt, noise, v, region, maxiter)
+            big = float(np.max(np.abs(G), initial=0.0))
+            if big > MAX_GAIN:
+                raise FieldError('ObserverDesign.min_rate', min_rate,
+                                 f'needs gains up to {big:.3g}, beyond the +-{MAX_GAIN:g} a '
+                                 'sampled observer can use: lower observer.min_rate')
             return G, region.metric
-        if np.all(np.isfinite(G0)):
-            last = replace(design, gain_matrix=G0, gains=()).rate(candidates=48)
+        if not np.all(np.isfinite(G0)) or np.max(np.abs(G0), initial=0.0) > MAX_GAIN:
+            break  # a faster shift only asks for larger gains
+        if outside is not None and 'pi/dt' in outside:
+            if attempt == 0:  # the slowest gain asked for is already too fast
+                raise FieldError('ObserverDesign.min_rate', min_rate,
+                                 f'cannot be reached at this sample period: {outside}; '
+                                 'sample faster, or lower observer.min_rate (the declared '
+                                 'noise alone may ask for this bandwidth)')
+            break  # faster shifts only move the eigenvalues further out
+        last = replace(design, gain_matrix=G0, gains=()).rate(candidates=48)
         shift = 2.0 * shift + 1.0
+    if last is not None and 0 < last < min_rate:
+        found = (f'the best certified rate found was {last:.4g} 1/s in the {design.norm} norm '
+                 f'(max_peak {design.max_peak:g})')
+        changes = [f'lower observer.min_rate to {last:.3g} or less']
+    else:
+        found = (f'no gain found contracts at {min_rate:g} 1/s in the {design.norm} norm '
+                 f'(max_peak {design.max_peak:g})')
+        changes = ['lower observer.min_rate']
+    changes.append('raise observer.max_peak')
+    if design.norm != 'lyapunov':
+        changes.append('use certificate_norm: lyapunov')
     raise FieldError('ObserverDesign.min_rate', min_rate,
-                     f'cannot be certified: the best certified rate found was {last:.4g} 1/s '
-                     f'in the {design.norm} norm (max_peak {design.max_peak:g}); lower '
-                     'observer.min_rate, raise observer.max_peak or use certificate_norm: '
-                     'lyapunov')
+                     f'cannot be certified: {found}; {", ".join(changes[:-1])} or '
+                     f'{changes[-1]}')
 
 
 _CACHE: dict = {}

@@ -176,3 +176,24 @@ def test_the_gradient_of_the_prediction_is_exact(name):
             return predict(d.system, G + s * D, dt, noise, v).velocity_std ** 2
         numeric = (var(h) - var(-h)) / (2 * h)
         assert float(np.sum(grad * D)) == pytest.approx(numeric, rel=2e-3, abs=1e-12 * value)
+
+
+@pytest.mark.parametrize('change,says,never', [
+    ({'sensors.current_noise_std': 0.0},
+     "'auto' needs the noise of every measured output, and that of motor_accel (from a "
+     'current) is 0: auto weighs each measurement by its noise; declare it '
+     '(sensors.current_noise_std)',
+     'singular'),
+    ({'observer.max_peak': 1.5, 'observer.min_rate': 100.0},
+     'no gain found contracts at 100 1/s in the lyapunov norm (max_peak 1.5); lower '
+     'observer.min_rate or raise observer.max_peak', 'use certificate_norm: lyapunov'),
+    ({'observer.min_rate': 1000.0}, 'the best certified rate found was', 'gain_matrix'),
+    ({'observer.min_rate': 30.0, 'observer.sample_period': 0.01},
+     'cannot be reached at this sample period', 'gain_matrix'),
+])
+def test_a_refusal_of_auto_names_the_cause_and_a_change_that_works(change, says, never):
+    cfg = load_config(config_path('small_servo.yaml'))
+    values = dict(cfg.values, **change)
+    with pytest.raises(ValueError) as e:
+        build(values)
+    assert says in str(e.value) and never not in str(e.value), str(e.value)
