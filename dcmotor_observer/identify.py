@@ -360,6 +360,105 @@ class _Data:
     test: slice
 
 
+MAX_FILL = 20  # [samples]: a gap of at most this many is filled; longer ones split the run
+
+
+def _regular(s: Dict[str, np.ndarray], result: Identification) -> Dict[str, np.ndarray]:
+    """Return the samples on the drive's regular grid, and 'dt' [s], the drive's period.
+
+    The fits step the model once per sample period, so a sample that is missing (lost,
+    or dropped here for a non-finite value) must not shorten the time between its
+    neighbours: its place on the grid is kept, the values there are interpolated (held
+    out of nothing but seen by nobody: the warning counts them). A gap of more than
+    MAX_FILL periods splits the run; the longest part is fitted. Positions that wrap at
+    +-pi (an angle reported modulo a turn) are unwrapped.
+    """
+    t = np.asarray(s['t'], dtype=float)
+    ok = np.isfinite(t)
+    back = float(np.mean(np.diff(t[ok]) < 0)) if ok.sum() > 1 else 0.0
+    if back > 0.01:  # in arrival order
+        raise IdentificationError(
+            f'identify: {100 * back:.1f} % of the stamps step back from the one before: they '
+            'jitter by more than the sample period, so when each sample was taken is not '
+            'known; stamp the samples when the driver reads them, or record a steadier clock')
+    order = np.argsort(t[ok], kind='stable')
+    sel = {k: np.asarray(v, dtype=float)[ok][order] for k, v in s.items() if np.ndim(v)}
+    t = sel['t']
+    keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
+    sel = {k: v[keep] for k, v in sel.items()}
+    t = sel['t']
+    if len(t) < 2:
+        return dict(sel, dt=math.nan)
+    dts = np.diff(t)
+    dt = float(np.median(dts))
+    # the drive's period: the slope of the stamps over their sample counts (the median of
+    # jittering steps is off by many times the slope's error)
+    k = np.concatenate([[0.0], np.cumsum(np.maximum(np.round(dts / dt), 1.0))])
+    kc = k - k.mean()
+    slope = float(np.dot(kc, t - t.mean()) / np.dot(kc, kc))
+    if abs(slope / dt - 1.0) < 0.01:
+        dt = slope
+    dt = round(dt, 9)  # stamps are whole nanoseconds
+    steps = np.diff(k).astype(np.int64)
+    breaks = np.flatnonzero(steps > MAX_FILL)
+    if len(breaks):  # the longest stretch without a long gap
+        edges = np.concatenate([[0], breaks + 1, [len(t)]])
+        j = int(np.argmax(np.diff(edges)))
+        a, b = int(edges[j]), int(edges[j + 1])
+        result.warnings.append(
+            f'the recording has {len(breaks)} gap(s) longer than {MAX_FILL} sample periods; '
+            f'the fit uses its longest stretch without one, {t[b - 1] - t[a]:.3g} s of '
+            f'{t[-1] - t[0]:.3g} s')
+        sel = {name: v[a:b] for name, v in sel.items()}
+        k = k[a:b] - k[a]
+    grid = np.arange(int(k[-1]) + 1, dtype=float)
+    out = {'t': np.interp(grid, k, sel['t'])}
+    filled = len(grid) - len(k)
+    for name, v in sel.items():
+        if name == 't':
+            continue
+        good = np.isfinite(v)
+        if not good.any():
+            raise IdentificationError(f'identify: every {name} sample is non-finite (NaN or '
+                                      'inf): nothing to identify from')
+        filled = max(filled, len(grid) - int(good.sum()))
+        if name == 'position':
+            jumps = np.abs(np.diff(v[good]))
+            if np.sum(jumps > 0.75 * 2 * math.pi) and np.max(np.abs(v[good])) <= math.pi + 1e-9:
+                v = v.copy()
+                v[good] = np.unwrap(v[good])
+                result.warnings.append('the positions wrap at +-pi (an angle modulo one turn): '
+                                       'unwrapped for the fit; the observer needs the '
+                                       'continuous angle (unwrap it in the driver)')
+        out[name] = np.interp(grid, k[good], v[good])
+    if filled:
+        result.warnings.append(f'{filled} of {len(grid)} samples were missing or non-finite: '
+                               'filled by interpolation so that every step is one period')
+    out['dt'] = dt
+    return out
+
+
+def _check_sign(u: np.ndarray, w: np.ndarray, dt: float) -> None:
+    """Refuse a current whose sign convention is the reverse of the position's.
+
+    The torque gain is fitted as a positive number, so a reversed current would give an
+    absurd motor instead of an error: the acceleration regressed on the torque input,
+    the velocity and its sign must rise with the input.
+    """
+    acc = np.gradient(w, dt)
+    X = np.column_stack([u, w, np.sign(w), np.ones_like(u)])
+    coef, *_ = np.linalg.lstsq(X, acc, rcond=None)
+    r = acc - X @ coef
+    cov = np.linalg.pinv(X.T @ X) * float(np.mean(r * r))
+    z = coef[0] / math.sqrt(max(cov[0, 0], 1e-300))
+    if z < -3:
+        raise IdentificationError(
+            f'identify: the motor accelerates against its current (the acceleration follows '
+            f'{coef[0]:.3g} x the torque input, {abs(z):.0f} stds below 0): the current is '
+            'measured with the opposite sign to the position; flip one (io.effort_scale: -1 '
+            'with the current in effort) and identify again')
+
+
 def _prepare(s: Dict[str, np.ndarray], kind: str, hold_out: float,
              result: Identification) -> _Data:
     for name in ('t', 'position', 'armature_current'):
@@ -369,19 +468,7 @@ def _prepare(s: Dict[str, np.ndarray], kind: str, hold_out: float,
                 'armature current (io.current_source: topic or effort)')
     if kind == 'field' and 'field_current' not in s:
         raise IdentificationError('identify: a field motor needs field_current too')
-    t = np.asarray(s['t'], dtype=float)
-    ok = np.isfinite(t) & np.isfinite(s['position']) & np.isfinite(s['armature_current'])
-    for name in ('armature_voltage', 'field_current'):
-        if name in s:
-            ok &= np.isfinite(s[name])
-    if ok.sum() < len(t):
-        result.warnings.append(f'{len(t) - int(ok.sum())} samples with non-finite values '
-                               'were left out')
-    order = np.argsort(t[ok], kind='stable')
-    sel = {k: np.asarray(v, dtype=float)[ok][order] for k, v in s.items() if np.ndim(v)}
-    t = sel['t']
-    keep = np.concatenate([[True], np.diff(t) > 0])
-    sel = {k: v[keep] for k, v in sel.items()}
+    sel = _regular(s, result)
     t = sel['t']
     N = len(t)
     duration = float(t[-1] - t[0]) if N else 0.0
@@ -391,15 +478,7 @@ def _prepare(s: Dict[str, np.ndarray], kind: str, hold_out: float,
             f'{MIN_SECONDS:g} s and {MIN_SAMPLES} samples of motion (back and forth, with '
             'changing current)')
     dts = np.diff(t)
-    dt = float(np.median(dts))
-    if dt > 0:  # the drive's period: the slope of the stamps over their sample counts (the
-        # median of jittering steps is off by many times the slope's error)
-        k = np.concatenate([[0.0], np.cumsum(np.maximum(np.round(dts / dt), 1.0))])
-        kc = k - k.mean()
-        slope = float(np.dot(kc, t - t.mean()) / np.dot(kc, kc))
-        if abs(slope / dt - 1.0) < 0.01:
-            dt = slope
-    dt = round(dt, 9)  # stamps are whole nanoseconds
+    dt = sel['dt']
     irregular = float(np.mean(np.abs(dts - dt) > 0.25 * dt))
     if irregular > 0.05:
         result.warnings.append(f'{100 * irregular:.1f} % of the sample periods differ from the '
@@ -421,6 +500,11 @@ def _prepare(s: Dict[str, np.ndarray], kind: str, hold_out: float,
         result.warnings.append('the positions are not on a grid (no quantised encoder); '
                                f'their noise, {math.sqrt(R_theta):.3g} rad, is used instead')
     i_raw = sel['armature_current']
+    if not np.ptp(i_raw) > 0:
+        raise IdentificationError(
+            f'identify: armature_current reads {i_raw[0]:g} A throughout while the motor '
+            'moves: a dead or disconnected current sensor (or the wrong topic) cannot '
+            'identify a motor')
     sigma_i = _robust_std(np.diff(i_raw, 2)) / math.sqrt(6.0)
     i_gated, n_out = median_gate(i_raw, sigma_i)
     if n_out:
@@ -446,6 +530,8 @@ def _prepare(s: Dict[str, np.ndarray], kind: str, hold_out: float,
     # the fits take the samples as regular (period dt): so does the smoothed velocity (the
     # stamps of a driver that stamps when it reads jitter; differencing them would not)
     w = smoothed_velocity(Clock(Limits(sample_period=dt, clock='regular')).times(t), pos)
+    if kind != 'series':
+        _check_sign(u, w, dt)
     cut = int(round((1.0 - hold_out) * N))
     burn = min(int(round(0.5 / dt)), cut // 4)
     return _Data(t=t, y=pos - pos[0], current=i_gated, torque_input=u, field=field,

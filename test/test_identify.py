@@ -150,3 +150,43 @@ def test_the_offline_gate_keeps_ramps_and_steps_and_removes_spikes():
     x[700] += 1.0
     x_out, n = median_gate(x, 0.01)
     assert n == 1 and abs(x_out[700] - 50.0 * t[700]) < 0.1
+
+
+def _hostile(s, case, rng):
+    """Return the samples of ``s`` damaged as real recordings are."""
+    s = {k: np.array(v, dtype=float) for k, v in s.items()}
+    n = len(s['t'])
+    if case == 'nan':  # 2 % of the currents, 5 % of the positions
+        s['armature_current'][rng.random(n) < 0.02] = np.nan
+        s['position'][rng.random(n) < 0.05] = np.nan
+    elif case == 'lost':  # 10 % of the samples never arrived, and a 1 s silence
+        keep = (rng.random(n) > 0.1) & ~((s['t'] > 5.0) & (s['t'] < 6.0))
+        s = {k: v[keep] for k, v in s.items()}
+    elif case == 'wrapped':
+        s['position'] = (s['position'] + math.pi) % (2 * math.pi) - math.pi
+    return s
+
+
+@pytest.mark.parametrize('case', ['nan', 'lost', 'wrapped'])
+def test_samples_a_recording_lost_are_held_out_of_the_fit_not_the_fit_out_of_the_data(case):
+    """NaNs, lost samples, a silence, wrapped positions: the servo's K/J still comes out
+    within 10 % of the truth, and the warnings say what was done."""
+    s, m = _samples('small_servo.yaml', 12.0, simulator__load__amplitude=0.0)
+    r = identify(_hostile(s, case, np.random.default_rng(5)), m)
+    _close(r.estimates['K/J'], m.K / m.J, 0.10)
+    said = {'nan': 'filled by interpolation', 'lost': 'longest stretch without one',
+            'wrapped': 'the positions wrap at +-pi'}[case]
+    assert any(said in w for w in r.warnings), r.warnings
+
+
+def test_a_reversed_dead_or_jittering_current_is_refused_with_the_reason():
+    s, m = _samples('small_servo.yaml', 6.0)
+    with pytest.raises(IdentificationError, match='accelerates against its current'):
+        identify(dict(s, armature_current=-s['armature_current']), m)
+    with pytest.raises(IdentificationError, match='reads 0 A throughout while the motor moves'):
+        identify(dict(s, armature_current=np.zeros_like(s['t'])), m)
+    jitter = np.random.default_rng(2).uniform(-3e-3, 3e-3, len(s['t']))
+    with pytest.raises(IdentificationError, match='of the stamps step back'):
+        identify(dict(s, t=s['t'] + jitter), m)
+    with pytest.raises(IdentificationError, match='every position sample is non-finite'):
+        identify(dict(s, position=np.full_like(s['t'], np.nan)), m)
