@@ -47,7 +47,7 @@ setup(
     description=' '.join(_xml.findtext('description').split()),
     license=_xml.findtext('license'),
     extras_require={'test': ['pytest', 'hypothesis', 'rosbags', 'flake8', 'flake8-quotes',
-                             'flake8-import-order', 'pydocstyle', 'control', 'filterpy']},
+                             'flake8-import-order', 'pydocstyle', 'filterpy']},
     entry_points={
         'console_scripts': [
             'observer = dcmotor_observer.entry:observer',

@@ -728,16 +728,6 @@ def _bag_info(path: str) -> dict:
     return out
 
 
-def bag_layout(path: str) -> Tuple[List[str], Dict[str, str]]:
-    """Return a bag's MCAP files and the custom_data of its metadata.yaml.
-
-    The files are those metadata.yaml lists, else every *.mcap (and *.mcap.zstd) of the
-    folder; a lone .mcap file is its own bag.
-    """
-    info = _bag_info(path)
-    return info['files'], info['custom']
-
-
 def _compressed_error(path: str, mode: str, fmt: str) -> ValueError:
     return ValueError(
         f'bag: {path} is a compressed bag (mode {mode or "?"}, format {fmt or "?"}) that this '

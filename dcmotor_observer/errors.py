@@ -48,11 +48,6 @@ class FieldError(ValueError):
         return self.message()
 
 
-def fmt(x: float) -> str:
-    """Return a number with 6 significant digits (for messages, tables and diagnostics)."""
-    return f'{x:.6g}'
-
-
 def eigenvalues_text(eigenvalues, digits: int = 6) -> str:
     """Return [[re, im], ...] as '-1, -2+3j, -2-3j' (the one formatting of eigenvalues)."""
     return ', '.join(f'{re:.{digits}g}' + (f'{im:+.{digits}g}j' if im else '')

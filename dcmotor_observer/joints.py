@@ -35,7 +35,7 @@ a single-joint node. No rclpy here.
 """
 
 import re
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, Optional, Sequence, Tuple
 
 from .schema import per_joint, SCHEMA, StringList
 
@@ -113,9 +113,3 @@ def joint_values(values: Dict[str, Any], joint: str) -> Dict[str, Any]:
         out['io.joint_names'] = StringList()
     out['io.joint_name'] = joint
     return out
-
-
-def own_names(values: Dict[str, Any], joint: str) -> List[str]:
-    """Return the parameters a joint sets for itself (without the joint prefix)."""
-    prefix = joint + '.'
-    return sorted(n[len(prefix):] for n in values if n.startswith(prefix))

@@ -344,11 +344,6 @@ class Observer:
         self._last = None  # (y, u, tau) of the last sample, to rebuild w on a gain change
         self._w = None
 
-    @property
-    def initialized(self) -> bool:
-        """Return whether an estimate exists."""
-        return self.x is not None
-
     def set_gain(self, G: np.ndarray, system: Optional[OutputInjectionSystem] = None,
                  x0_default: Optional[np.ndarray] = None) -> None:
         """Swap the gain (and the system, same size; the initial guess), keeping the estimate.

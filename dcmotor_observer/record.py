@@ -31,13 +31,11 @@ import time
 from typing import Optional
 
 from . import paramfile
-from .bag import BagWriter, joint_state
+from .bag import BagWriter, FLOAT64, JOINT_STATE, joint_state
 from .config import load_joints
 from .joints import is_multi
 from .simulation import run_plant
 
-JOINT = 'sensor_msgs/msg/JointState'
-FLOAT = 'std_msgs/msg/Float64'
 CONFIG_KEY = 'dcmotor_observer.params_file'
 
 
@@ -76,19 +74,19 @@ def record(config_path: str, duration: float, out: str, start_ns: Optional[int] 
             # the simulator node's order: held inputs, then the trigger, then the truth
             for j in joints:
                 for n in scalars[j]:
-                    w.write(prefix[j] + n, FLOAT, {'data': float(runs[j].measured[n][k])}, ns)
+                    w.write(prefix[j] + n, FLOAT64, {'data': float(runs[j].measured[n][k])}, ns)
             eff = [float(runs[j].measured['armature_current'][k]) / cfgs[j]['io.effort_scale']
                    for j in joints] if any_effort else []
-            w.write('/joint_states', JOINT,
+            w.write('/joint_states', JOINT_STATE,
                     joint_state(ns, joints, [float(runs[j].measured['position'][k])
                                              for j in joints], (), eff), ns)
-            w.write('/true_state', JOINT,
+            w.write('/true_state', JOINT_STATE,
                     joint_state(ns, joints, [float(runs[j].true['position'][k]) for j in joints],
                                 [float(runs[j].true['velocity'][k]) for j in joints],
                                 [float(runs[j].true['load_torque'][k]) for j in joints]), ns)
             for j in joints:
                 for n in currents[j]:
-                    w.write(prefix[j] + 'true_' + n, FLOAT,
+                    w.write(prefix[j] + 'true_' + n, FLOAT64,
                             {'data': float(runs[j].true[n][k])}, ns)
         topics = sorted(w.topics)
     return {'bag': out, 'samples': len(t), 'duration [s]': duration, 'topics': topics,

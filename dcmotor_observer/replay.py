@@ -65,11 +65,11 @@ from typing import Dict, Iterator, List, Optional, Tuple
 import numpy as np
 
 from . import paramfile
-from .bag import BagReader, BagWriter, JOINT_STATE, joint_state
+from .bag import BagReader, BagWriter, FLOAT64, JOINT_STATE, joint_state
 from .config import Config, config_of
 from .joints import is_multi, joints_of
 from .paths import config_file
-from .record import CONFIG_KEY, FLOAT, JOINT
+from .record import CONFIG_KEY
 from .report import disturbance_report, inconsistency, losses, noise_report, optimism
 from .stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
@@ -138,7 +138,7 @@ def match_topics(types: Dict[str, str], stream: SampleStream,
         if len(cands) > 1:
             raise ValueError(f'bag: {len(cands)} topics end in {want!r} ({", ".join(cands)}); '
                              'pass --joint-topic or remap when recording')
-        expected = JOINT if name == JOINT_TOPIC else FLOAT
+        expected = JOINT_STATE if name == JOINT_TOPIC else FLOAT64
         if types[cands[0]] != expected:
             raise ValueError(f'bag: topic {cands[0]} is {types[cands[0]]}, expected {expected}')
         out[cands[0]] = name
@@ -665,13 +665,13 @@ class EstimateWriter:
         has_load = 'load_torque' in physical
         for j, ns in enumerate(stamps.tolist()):
             w_hat = float(physical['velocity'][j])
-            w.write('/velocity', FLOAT, {'data': w_hat}, ns)
-            w.write('/estimate', JOINT, joint_state(
+            w.write('/velocity', FLOAT64, {'data': w_hat}, ns)
+            w.write('/estimate', JOINT_STATE, joint_state(
                 ns, self.joint, [float(physical['position'][j])] if has_pos else [], [w_hat],
                 [float(physical['load_torque'][j])] if has_load else []), ns)
             for name in ESTIMATED_SIGNALS:
                 if name in physical:
-                    w.write(f'/estimate/{name}', FLOAT, {'data': float(physical[name][j])}, ns)
+                    w.write(f'/estimate/{name}', FLOAT64, {'data': float(physical[name][j])}, ns)
         rows = np.column_stack([table[c] for c in self.COLUMNS[1:]])
         buf = io.StringIO()
         np.savetxt(buf, rows, fmt='%.10g', delimiter=',')
@@ -687,13 +687,13 @@ class EstimateWriter:
             w = self._bag
             lt = np.asarray(stamps, dtype=np.int64)
             w_hat = physical['velocity']
-            w.write_columns('/velocity', FLOAT, lt, data=w_hat)
-            w.write_columns('/estimate', JOINT, lt, names=[self.joint], stamp_ns=lt,
+            w.write_columns('/velocity', FLOAT64, lt, data=w_hat)
+            w.write_columns('/estimate', JOINT_STATE, lt, names=[self.joint], stamp_ns=lt,
                             position=physical.get('position'), velocity=w_hat,
                             effort=physical.get('load_torque'))
             for name in ESTIMATED_SIGNALS:
                 if name in physical:
-                    w.write_columns(f'/estimate/{name}', FLOAT, lt, data=physical[name])
+                    w.write_columns(f'/estimate/{name}', FLOAT64, lt, data=physical[name])
             w.flush()
         self._csv.write(csv_rows(stamps, [table[c] for c in self.COLUMNS[1:]]))
 

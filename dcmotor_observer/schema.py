@@ -428,17 +428,6 @@ PARAMETER_OF.update({f'Limits.{n.split(".")[1]}': n for n in SCHEMA
                      if n.startswith('limits.')})
 PARAMETER_OF['Limits.sample_period'] = 'observer.sample_period'
 
-# the core's signal names and their SI units (topics, CSV columns, bag fields)
-SIGNAL_UNITS = {
-    'position': 'rad',
-    'velocity': 'rad/s',
-    'armature_current': 'A',
-    'field_current': 'A',
-    'armature_voltage': 'V',
-    'field_voltage': 'V',
-    'load_torque': 'N*m',
-}
-
 
 def markdown_table() -> str:
     """Return the README's parameter table, generated from :data:`SCHEMA` and :data:`NODES`."""

@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The observer alone, on a robot: one node for every joint of a parameter file.
+"""The observer alone, on a robot: one node that estimates every joint of a parameter file.
 
     ros2 launch dcmotor_observer observer.launch.py config:=<file> \
         [joint_states:=/joint_states] [namespace:=] [executor:=events|single]

@@ -32,7 +32,6 @@ from conftest import ROOT
 sys.path.insert(0, os.path.join(ROOT, 'benchmarks'))
 import peers  # noqa: E402, I100
 
-pytest.importorskip('control')
 pytest.importorskip('filterpy')
 
 SCENARIOS = ('servo', 'CTMS, nominal', 'CTMS, load step', 'series, load step',
