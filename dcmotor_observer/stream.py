@@ -159,7 +159,8 @@ class SampleStream:
         """Return every topic to subscribe to: the held ones first, then the trigger."""
         return list(self.held_topics) + [self.trigger_topic]
 
-    def _skip(self, reason: str) -> None:
+    def skip(self, reason: str) -> None:
+        """Count a message that makes no sample, with the reason (diagnostics, summary)."""
         self.skips[reason] += 1
         self.period[reason] += 1
 
@@ -175,17 +176,17 @@ class SampleStream:
         self.estimator.seen(stamp_ns or rx_ns)
         k = self._joint_index(names)
         if k < 0:
-            self._skip(f'missing_joint:{self.joint}')
+            self.skip(f'missing_joint:{self.joint}')
             return None
         values = {}
         if 'position' in self.joint_signals:
             if k >= len(positions):
-                self._skip('short_position_array')
+                self.skip('short_position_array')
                 return None
             values['position'] = float(positions[k])
         if 'armature_current' in self.joint_signals:
             if k >= len(efforts):
-                self._skip('short_effort_array')
+                self.skip('short_effort_array')
                 return None
             values['armature_current'] = float(efforts[k]) * self.effort_scale
         return self._trigger(stamp_ns or rx_ns, values, rx_ns)
@@ -201,7 +202,7 @@ class SampleStream:
     def _trigger(self, ns: int, values: Dict[str, float], rx_ns: int):
         sample, why = self.assembler.trigger(self.time.seconds(ns), values, rx_ns / NS)
         if sample is None:
-            self._skip(why)
+            self.skip(why)
             return None
         sample['stamp_ns'] = ns
         self.last_sample = sample

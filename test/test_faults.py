@@ -28,6 +28,7 @@ from dcmotor_observer.nodes.simulator_node import SimulatorNode
 from ros_helpers import driver, NodeProcess, overrides, spin_for, spin_until
 
 pytestmark = pytest.mark.ros
+NS = 1_000_000_000
 
 
 def _js(k, position=0.0):
@@ -67,6 +68,44 @@ def test_a_burst_of_samples_is_taken_whole(ros):
         js.publish(_js(k, 0.001 * k))
     assert spin_until(ros, lambda: obs.published == 500, 20.0), dict(obs.stream.counts)
     obs.destroy_node()
+
+
+def test_any_encoding_of_joint_states_is_estimated_and_garbage_is_counted(ros):
+    """The node takes joint_states serialized: little-endian CDR by its own decoder,
+    big-endian by rclpy's, every good sample estimated in order; bytes nobody can decode
+    are skipped, counted, and the node goes on."""
+    from rclpy.node import Node
+    from dcmotor_observer.nodes.conversions import SENSOR_QOS
+    from test_small_modules import _big_endian_joint_state
+    obs = ObserverNode(parameter_overrides=overrides('small_servo.yaml',
+                                                     io__current_source='effort'))
+    ros.add_node(obs)
+    got = []
+    sink = Node('test_sink')
+    ros.add_node(sink)
+    sink.create_subscription(JointState, 'estimate',
+                             lambda m: got.append(m.header.stamp.sec * NS +
+                                                  m.header.stamp.nanosec), SENSOR_QOS)
+    js = driver(ros, {'joint_states': JointState})['joint_states']
+    sent = []
+    for k in range(60):
+        ns = 50 * NS + k * 1_000_000
+        if k % 3 == 1:
+            js.publish(_big_endian_joint_state(ns, ['motor_joint'], [1e-3 * k], [0.5]))
+        else:
+            m = JointState(name=['motor_joint'], position=[1e-3 * k], effort=[0.5])
+            m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, NS)
+            js.publish(m)
+        sent.append(ns)
+        if k % 20 == 7:
+            js.publish(b'\x00\x01\x00\x00\x01')  # cut short
+        spin_for(ros, 0.002)
+    assert spin_until(ros, lambda: len(got) == len(sent), 20.0), (len(got), obs.stream.counts)
+    assert got == sent
+    assert obs.stream.counts['undecodable_message'] == 3
+    assert 'undecodable_message' in obs.diagnostic_status().message
+    obs.destroy_node()
+    sink.destroy_node()
 
 
 def test_simulator_killed_and_restarted_the_observer_recovers(ros):

@@ -105,6 +105,34 @@ def test_single_joint_states_read_and_write_as_rclpy_serializes(names, frame, da
         assert np.array_equal(a, b, equal_nan=True) and len(a) == len(b)
 
 
+def _big_endian_joint_state(ns, names, position, effort) -> bytes:
+    import struct
+    buf = bytearray(b'\x00\x00\x00\x00')  # CDR, big endian
+
+    def pad(n):
+        buf.extend(b'\x00' * (-(len(buf) - 4) % n))
+
+    def u32(v):
+        pad(4)
+        buf.extend(struct.pack('>I', v))
+
+    def string(text):
+        u32(len(text) + 1)
+        buf.extend(text.encode() + b'\x00')
+
+    buf.extend(struct.pack('>iI', *divmod(ns, NS)))
+    string('')
+    u32(len(names))
+    for n in names:
+        string(n)
+    for values in (position, [], effort):
+        u32(len(values))
+        if values:
+            pad(8)
+            buf.extend(struct.pack(f'>{len(values)}d', *values))
+    return bytes(buf)
+
+
 def test_the_reader_relearns_another_layout_and_declines_big_endian():
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
@@ -116,8 +144,11 @@ def test_the_reader_relearns_another_layout_and_declines_big_endian():
     assert reader.read(serialize_message(a))[1:3] == (('a',), (1.0,))
     assert reader.read(serialize_message(b))[1:] == (('b', 'c'), (2.0, 3.0), (), (4.0, 5.0))
     assert reader.read(serialize_message(a))[1] == ('a',)
-    big = b'\x00\x00' + serialize_message(a)[2:]  # CDR_BE: left to rclpy's deserializer
-    assert reader.read(big) is None
+    big = _big_endian_joint_state(7_000_000_123, ['a'], [1.5], [-2.0])
+    assert reader.read(big) is None  # CDR_BE: left to rclpy's deserializer (the node does)
+    m = deserialize_message(big, JointState)
+    assert (m.header.stamp.sec, m.header.stamp.nanosec) == (7, 123)
+    assert list(m.name) == ['a'] and list(m.position) == [1.5] and list(m.effort) == [-2.0]
     assert float64_value(b'\x00\x00\x00\x00' + bytes(8)) is None
     assert float64_value(serialize_message(Float64(data=-2.5))) == -2.5
     assert deserialize_message(float64_message(0.25), Float64).data == 0.25

@@ -249,7 +249,9 @@ class ObserverNode(Node):
         if got is not None:
             ns, names, positions, _, efforts = got
         else:  # another encapsulation (big endian, XCDR2): rclpy's own deserializer
-            msg = deserialize_message(data, JointState)
+            msg = self._deserialize(data, JointState, self._joint_channels)
+            if msg is None:
+                return
             ns, names, positions, efforts = \
                 stamp_ns(msg.header.stamp), msg.name, msg.position, msg.effort
         out = []
@@ -264,6 +266,16 @@ class ObserverNode(Node):
         if out:
             self._publish(out, ns or now)
 
+    @staticmethod
+    def _deserialize(data: bytes, msg_type, channels: List[Channel]):
+        """Return the message rclpy decodes from ``data``, or None (counted as skipped)."""
+        try:
+            return deserialize_message(data, msg_type)
+        except Exception:  # rclpy raises its own error types; a node never dies of one
+            for ch in channels:
+                ch.stream.skip('undecodable_message')
+            return None
+
     def _on_scalar(self, ch: Channel, name: str, data: bytes) -> None:
         self._poll_retune()
         now = self._now_ns()
@@ -271,7 +283,10 @@ class ObserverNode(Node):
         ch.last_rx[name] = now * 1e-9
         value = float64_value(data)
         if value is None:  # not CDR little endian: rclpy's own deserializer
-            value = deserialize_message(data, Float64).data
+            msg = self._deserialize(data, Float64, [ch])
+            if msg is None:
+                return
+            value = msg.data
         sample = ch.stream.scalar(name, value, now)
         if sample is not None:
             phys = ch.stream.process_one(sample)

@@ -1,0 +1,122 @@
+# Copyright 2026 The dcmotor_observer authors
+#
+# Licensed under the Apache License, Version 2.0 (the "License");
+# you may not use this file except in compliance with the License.
+# You may obtain a copy of the License at
+#
+#     http://www.apache.org/licenses/LICENSE-2.0
+#
+# Unless required by applicable law or agreed to in writing, software
+# distributed under the License is distributed on an "AS IS" BASIS,
+# WITHOUT WARRANTIES OR CONDITIONS OF ANY KIND, either express or implied.
+# See the License for the specific language governing permissions and
+# limitations under the License.
+
+"""Hostile recordings through every verb that reads a bag: replay and identify.
+
+A short servo bag is damaged as real recordings are (NaNs, lost samples and a silence,
+stamps that jitter beyond the period, positions wrapped at +-pi, a current of the
+reverse sign, a dead current sensor, a file that is not MCAP, an empty one, one cut
+short). Every verb either succeeds with a sane result or fails with ``error:`` and exit
+status 2: never a traceback, never an absurd value written with exit 0.
+"""
+
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import config_path, ROOT
+from dcmotor_observer.bag import BagReader, BagWriter
+from dcmotor_observer.cdr import float64_message, float64_value, JointStateReader, \
+    JointStateWriter
+
+SECONDS = 6.0
+CASES = ('clean', 'nan', 'lost', 'jitter', 'wrapped', 'reversed', 'dead', 'text', 'empty',
+         'cut')
+
+
+def _damage(src: str, dst: str, case: str) -> None:
+    rng = np.random.default_rng(11)
+    if case in ('text', 'empty', 'cut'):
+        mcap = next(os.path.join(src, f) for f in os.listdir(src) if f.endswith('.mcap'))
+        with open(mcap, 'rb') as f:
+            data = f.read()
+        with open(dst + '.mcap', 'wb') as f:
+            f.write({'text': b'this is not a bag\n', 'empty': b'', 'cut': data[:3000]}[case])
+        return
+    reader = JointStateReader()
+    bag = BagReader(src)
+    with BagWriter(dst, bag.report.custom_data) as w:
+        for m in BagReader(src).messages():
+            data = m.data
+            if m.topic == '/armature_current':
+                v = float64_value(data)
+                v = {'nan': math.nan if rng.random() < 0.02 else v, 'reversed': -v,
+                     'dead': 0.0}.get(case, v)
+                data = float64_message(v)
+            elif m.topic == '/joint_states':
+                ns, names, pos, vel, eff = reader.read(data)
+                pos = list(pos)
+                if case == 'nan' and rng.random() < 0.05:
+                    pos[0] = math.nan
+                if case == 'lost' and (rng.random() < 0.1 or 2e9 < ns - bag.report.start_ns
+                                       < 3e9):
+                    continue
+                if case == 'jitter':
+                    ns += int(rng.uniform(-3e6, 3e6))
+                if case == 'wrapped':
+                    pos[0] = (pos[0] + math.pi) % (2 * math.pi) - math.pi
+                data = JointStateWriter(names, len(pos), len(vel), len(eff)).write(
+                    ns, pos, vel, eff)
+            w.write_raw(m.topic, m.msgtype, data, m.log_time)
+
+
+@pytest.fixture(scope='module')
+def bags(tmp_path_factory):
+    from dcmotor_observer.record import record
+    root = tmp_path_factory.mktemp('hostile')
+    clean = str(root / 'clean')
+    record(config_path('small_servo.yaml'), SECONDS, clean)
+    out = {'clean': clean}
+    for case in CASES[1:]:
+        out[case] = str(root / case)
+        _damage(clean, out[case], case)
+        if case in ('text', 'empty', 'cut'):
+            out[case] += '.mcap'
+    return out
+
+
+def _run(*args):
+    return subprocess.run([sys.executable, '-m', 'dcmotor_observer', *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.parametrize('case', CASES)
+def test_every_verb_on_a_hostile_recording_succeeds_sanely_or_says_why(bags, case, tmp_path):
+    true_j = yaml.safe_load(open(config_path('small_servo.yaml')))['/**']['ros__parameters'][
+        'motor']['inertia']
+    p = _run('identify', bags[case], '--config', 'small_servo', '--out',
+             str(tmp_path / 'id.yaml'))
+    assert 'Traceback' not in p.stderr, p.stderr
+    if p.returncode == 0:
+        written = yaml.safe_load(open(tmp_path / 'id.yaml'))
+        j = next(iter(written.values()))['ros__parameters']['motor']['inertia']
+        assert 0.5 * true_j < j < 2.0 * true_j, (case, j, true_j)
+    else:
+        assert p.returncode == 2 and p.stderr.startswith('error:'), (case, p.stderr)
+    assert (p.returncode == 0) == (case in ('clean', 'nan', 'lost', 'wrapped')), \
+        (case, p.returncode, p.stderr[-300:])
+    p = _run('replay', bags[case], '--out', str(tmp_path / 'replay'), '--no-plots', '--json')
+    assert 'Traceback' not in p.stderr, p.stderr
+    if p.returncode == 0:
+        import json
+        s = json.loads(p.stdout)
+        assert s['samples_estimated'] > 0 and math.isfinite(s['velocity_rmse_vs_truth [rad/s]'])
+    else:
+        assert p.returncode == 2 and p.stderr.startswith('error:'), (case, p.stderr)
+        assert case in ('text', 'empty', 'cut'), (case, p.stderr)
