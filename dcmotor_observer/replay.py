@@ -829,6 +829,8 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
         def finish(done: dict, limit: Optional[int]) -> None:
             t1 = time.perf_counter()
             stamps = done['stamps']
+            if not len(stamps):  # a block without a usable sample: nothing to write
+                return
             table = summary.table(done['batch'], stamps, done['positions'],
                                   source.lookup(stamps, limit))
             if len(stamps):  # truth without an estimate (a skipped sample) is dropped

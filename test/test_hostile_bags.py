@@ -49,7 +49,7 @@ def _damage(src: str, dst: str, case: str) -> None:
         with open(dst + '.mcap', 'wb') as f:
             f.write({'text': b'this is not a bag\n', 'empty': b'', 'cut': data[:3000]}[case])
         return
-    reader = JointStateReader()
+    reader, first = JointStateReader(), []
     bag = BagReader(src)
     with BagWriter(dst, bag.report.custom_data) as w:
         for m in BagReader(src).messages():
@@ -61,11 +61,11 @@ def _damage(src: str, dst: str, case: str) -> None:
                 data = float64_message(v)
             elif m.topic == '/joint_states':
                 ns, names, pos, vel, eff = reader.read(data)
+                first = first or [ns]
                 pos = list(pos)
                 if case == 'nan' and rng.random() < 0.05:
                     pos[0] = math.nan
-                if case == 'lost' and (rng.random() < 0.1 or 2e9 < ns - bag.report.start_ns
-                                       < 3e9):
+                if case == 'lost' and (rng.random() < 0.1 or 2e9 < ns - first[0] < 3e9):
                     continue
                 if case == 'jitter':
                     ns += int(rng.uniform(-3e6, 3e6))
@@ -116,7 +116,31 @@ def test_every_verb_on_a_hostile_recording_succeeds_sanely_or_says_why(bags, cas
     if p.returncode == 0:
         import json
         s = json.loads(p.stdout)
-        assert s['samples_estimated'] > 0 and math.isfinite(s['velocity_rmse_vs_truth [rad/s]'])
+        rmse = s['velocity_rmse_vs_truth [rad/s]']  # None: no estimate met a true stamp
+        assert s['samples_estimated'] > 0 and (rmse is None or math.isfinite(rmse)), s
     else:
         assert p.returncode == 2 and p.stderr.startswith('error:'), (case, p.stderr)
         assert case in ('text', 'empty', 'cut'), (case, p.stderr)
+
+
+def test_a_block_without_a_usable_sample_is_passed_over(bags, tmp_path, monkeypatch):
+    """The first half of the run has NaN positions: whole blocks of the replay have no
+    usable sample; the rest is estimated and the summary warns of the share skipped."""
+    from dcmotor_observer import replay as replay_module
+    monkeypatch.setattr(replay_module, 'BLOCK', 500)
+    reader, first = JointStateReader(), []
+    half = str(tmp_path / 'half')
+    with BagWriter(half, BagReader(bags['clean']).report.custom_data) as w:
+        for m in BagReader(bags['clean']).messages():
+            data = m.data
+            if m.topic == '/joint_states':
+                ns, names, pos, vel, eff = reader.read(data)
+                first = first or [ns]
+                if ns - first[0] < SECONDS / 2 * 1e9:
+                    data = JointStateWriter(names, len(pos), len(vel), len(eff)).write(
+                        ns, [math.nan], vel, eff)
+            w.write_raw(m.topic, m.msgtype, data, m.log_time)
+    s = replay_module.replay(half, str(tmp_path / 'out'), plots=False, progress=False)
+    assert 0.4 < s['samples_estimated'] / (SECONDS * 1000) < 0.6, s['samples_estimated']
+    assert s['skipped']['nonfinite:position'] > 0.4 * SECONDS * 1000
+    assert any('of the samples were skipped (nonfinite:position' in w for w in s['warnings'])
