@@ -28,6 +28,7 @@ import time
 
 import numpy as np
 import pytest
+from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -98,6 +99,12 @@ def test_every_listed_parameter_has_a_value_and_a_dump_loads_back(ros, tmp_path)
               if k in paramfile.SCHEMA}
     path = tmp_path / 'dump.yaml'
     path.write_text(paramfile.dump_values(dumped, section='/observer'))
+    lists = {n: v.type for n, v in zip(names, values) if n in paramfile.SCHEMA and
+             isinstance(got[n], (list, tuple))}
+    assert lists['observer.gains'] == ParameterType.PARAMETER_DOUBLE_ARRAY  # not a byte array
+    assert lists['io.joint_names'] == ParameterType.PARAMETER_STRING_ARRAY
+    ros.remove_node(obs)
+    obs.destroy_node()  # only the fresh node answers now
     fresh = NodeProcess('observer_node', '--params-file', str(path))
     try:
         time.sleep(0.5)
@@ -105,11 +112,11 @@ def test_every_listed_parameter_has_a_value_and_a_dump_loads_back(ros, tmp_path)
     finally:
         out = fresh.stop()
     got2 = dict(zip(names2, (parameter_value_to_python(v) for v in values2)))
-    for k, v in dumped.items():
+    for k, v in dumped.items():  # the empty lists of the file stay empty lists
         assert (list(got2[k]) if isinstance(got2[k], (list, tuple)) else got2[k]) == v, k
+    assert {n: v.type for n, v in zip(names2, values2) if n in lists} == lists
     assert 'Traceback' not in out
-    for n in (obs, client):
-        n.destroy_node()
+    client.destroy_node()
 
 
 def test_the_simulator_applies_motor_changes_at_runtime_and_refuses_read_only_ones(ros):

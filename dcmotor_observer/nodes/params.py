@@ -88,8 +88,10 @@ def overrides(node: Node) -> Dict[str, Any]:
 
 def _declare_one(node: Node, name: str, spec: ParamSpec, default: Any, runtime: bool,
                  given: Dict[str, Any], note: str = '') -> None:
+    listed = spec.type in (list, StringList)
     try:
-        node.declare_parameter(name, default, descriptor(spec, runtime, name, note))
+        # a list is declared writable first, so that an empty one can be given its type
+        node.declare_parameter(name, default, descriptor(spec, runtime or listed, name, note))
     except (InvalidParameterTypeException, InvalidParameterValueException) as e:
         # a parameter file or -p override that ROS refuses: say it in the schema's words
         value = given.get(name, default)
@@ -97,6 +99,25 @@ def _declare_one(node: Node, name: str, spec: ParamSpec, default: Any, runtime: 
             else 'out of range'
         raise ValueError(f'{name}: {value!r} must be {spec.rule()} ({kind}; '
                          f'ROS: {e})') from e
+    if listed:
+        _type_empty_list(node, name, spec)
+        if not runtime:
+            node.set_descriptor(name, descriptor(spec, runtime, name, note))
+
+
+def _type_empty_list(node: Node, name: str, spec: ParamSpec) -> None:
+    """Give an empty list parameter its array type.
+
+    rclpy types a Python [] as a byte array, and rcl reads ``[]`` in a parameter file (as
+    ``ros2 param dump`` writes an empty list) as a parameter without a value; either way
+    ``ros2 param get`` and ``describe`` would show no list, and a dump would write null.
+    """
+    p = node.get_parameter(name)
+    if p.type_ == Parameter.Type.NOT_SET or (p.type_ == Parameter.Type.BYTE_ARRAY and
+                                             not len(p.value)):
+        kind = Parameter.Type.STRING_ARRAY if spec.type is StringList \
+            else Parameter.Type.DOUBLE_ARRAY
+        node.set_parameters([Parameter(name, kind, [])])
 
 
 def declare(node: Node, node_params: NodeParams) -> None:
