@@ -434,8 +434,36 @@ def _regular(s: Dict[str, np.ndarray], result: Identification) -> Dict[str, np.n
     if filled:
         result.warnings.append(f'{filled} of {len(grid)} samples were missing or non-finite: '
                                'filled by interpolation so that every step is one period')
+    out = _representative(out, dt, result)
     out['dt'] = dt
     return out
+
+
+MAX_FIT_SECONDS = 60.0  # [s]: a longer recording is fitted on its most excited stretch
+
+
+def _representative(s: Dict[str, np.ndarray], dt: float,
+                    result: Identification) -> Dict[str, np.ndarray]:
+    """Return the samples to fit: all of them, or MAX_FIT_SECONDS of a longer recording.
+
+    The fits cost time in proportion to the samples, and a minute of a drive's motion
+    holds what they need: of a longer recording, the stretch (tried every quarter of its
+    length) over which the current varies most is fitted, and a warning says which.
+    """
+    n, N = int(round(MAX_FIT_SECONDS / dt)), len(s['t'])
+    if N <= n:
+        return s
+    i = s['armature_current']
+    c1, c2 = np.concatenate([[0.0], np.cumsum(i)]), np.concatenate([[0.0], np.cumsum(i * i)])
+    starts = np.unique(np.append(np.arange(0, N - n + 1, max(1, n // 4)), N - n))
+    mean = (c1[starts + n] - c1[starts]) / n
+    a = int(starts[np.argmax((c2[starts + n] - c2[starts]) / n - mean * mean)])
+    t = s['t']
+    result.warnings.append(
+        f'the recording is {t[-1] - t[0]:.4g} s long: the fit uses the {MAX_FIT_SECONDS:g} s '
+        f'from t = {t[a] - t[0]:.4g} s on (the stretch where the current varies most; the '
+        'fits take time in proportion to the samples)')
+    return {k: v[a:a + n] for k, v in s.items()}
 
 
 def _check_sign(u: np.ndarray, w: np.ndarray, dt: float) -> None:

@@ -145,6 +145,13 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
             raise ValueError(f'joint {j}: {e}' if multi else str(e)) from e
         warnings += [(f'joint {j}: {w}' if multi else w) for w in results[j][0].warnings]
     warnings += list(reader.report.warnings)
+    if 'the shipped default' in used:  # the seed is a guess: so is what follows from it
+        seed_motor = next(iter(results.values()))[1].motor
+        warnings.append(f'no --config and no parameter file in the bag: the seed is {used}; '
+                        'J, the friction torques and the load torque follow from its torque '
+                        f'constant ({seed_motor.torque_constant:g} N*m/A), probably not your '
+                        "motor's (the velocity estimate depends only on K/J and Bv/J): give "
+                        "--config with your motor's type, torque constant and topics")
     if multi:
         values = {k: v for k, v in params.items()
                   if not any(k == g or k.endswith('.' + g) for g in GAINS)}

@@ -144,3 +144,14 @@ def test_a_block_without_a_usable_sample_is_passed_over(bags, tmp_path, monkeypa
     assert 0.4 < s['samples_estimated'] / (SECONDS * 1000) < 0.6, s['samples_estimated']
     assert s['skipped']['nonfinite:position'] > 0.4 * SECONDS * 1000
     assert any('of the samples were skipped (nonfinite:position' in w for w in s['warnings'])
+
+
+def test_identify_without_a_seed_warns_that_j_follows_a_guessed_torque_constant(bags, tmp_path):
+    bare = str(tmp_path / 'bare')  # the clean bag without the parameter file record stores
+    with BagWriter(bare) as w:
+        for m in BagReader(bags['clean']).messages():
+            w.write_raw(m.topic, m.msgtype, m.data, m.log_time)
+    p = _run('identify', bare, '--out', str(tmp_path / 'id.yaml'))
+    assert p.returncode == 0, p.stderr
+    assert 'no --config and no parameter file in the bag' in p.stdout, p.stdout
+    assert "probably not your motor's" in p.stdout

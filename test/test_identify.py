@@ -190,3 +190,20 @@ def test_a_reversed_dead_or_jittering_current_is_refused_with_the_reason():
         identify(dict(s, t=s['t'] + jitter), m)
     with pytest.raises(IdentificationError, match='every position sample is non-finite'):
         identify(dict(s, position=np.full_like(s['t'], np.nan)), m)
+
+
+def test_a_long_recording_is_fitted_on_its_most_excited_stretch(monkeypatch):
+    """identify's time grows with the samples it fits: of a recording longer than
+    MAX_FIT_SECONDS, the stretch where the current varies most, and a warning says which."""
+    import dcmotor_observer.identify as ident
+    monkeypatch.setattr(ident, 'MAX_FIT_SECONDS', 6.0)
+    s, m = _samples('small_servo.yaml', 12.0, simulator__load__amplitude=0.0)
+    quiet = s['t'] < 4.0  # the first third: a current that does not vary
+    s['armature_current'] = np.where(quiet, np.mean(s['armature_current']),
+                                     s['armature_current'])
+    r = identify(s, m)
+    said = [w for w in r.warnings if 'the fit uses the 6 s from t =' in w]
+    assert said and r.quality['samples'] == 6000, r.warnings
+    start = float(said[0].split('from t = ')[1].split(' s')[0])
+    assert start >= 3.0, said  # not the quiet part
+    _close(r.estimates['K/J'], m.K / m.J, 0.10)
