@@ -40,6 +40,7 @@ from dataclasses import replace
 import difflib
 import math
 import re
+import sys
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 import yaml
@@ -87,20 +88,67 @@ def rcl_scalar(text: str, quoted: bool) -> Any:
     if text in _FALSE:
         return False
     if _STRTOL.match(text):
-        return _strtol(text.strip())
+        v = _strtol(text.strip())
+        if -2 ** 63 <= v < 2 ** 63:
+            return v  # else strtol's ERANGE: rcl reads it with strtod, as a double
     if text in _SPECIAL_FLOATS:
         return _SPECIAL_FLOATS[text]
     if _STRTOD.match(text):
         t = text.strip()
-        return float.fromhex(t) if re.match(r'^[+-]?0[xX]', t) else float(t)
+        hexa = re.match(r'^[+-]?0[xX]', t)
+        v = float.fromhex(t) if hexa else float(t)
+        mantissa = re.split('[pP]' if hexa else '[eE]', t)[0]
+        words = re.search('inf|nan', t, re.IGNORECASE)
+        # strtod's ERANGE (rcl then keeps the text as a string): an overflow, or an
+        # underflow to a subnormal or zero from digits that are not all zero
+        if not words and (math.isinf(v) or (abs(v) < sys.float_info.min and
+                                            re.search('[1-9a-fA-F]' if hexa else '[1-9]',
+                                                      mantissa[2:] if hexa else mantissa))):
+            return text
+        return v
     return text
 
 
 class _RclLoader(yaml.SafeLoader):
-    """A YAML loader whose plain scalars follow rcl's typing (see :func:`rcl_scalar`)."""
+    """A YAML loader whose plain scalars follow rcl's typing (see :func:`rcl_scalar`).
+
+    An explicit ``!!str`` makes a scalar a string, as in rcl (other tags are ignored,
+    as there); aliases (``*name``) and merge keys (``<<``) are refused, as rcl refuses
+    them.
+    """
+
+    def compose_node(self, parent, index):
+        """Compose a node; refuse an alias, as rcl does ("Will not support aliasing")."""
+        if self.check_event(yaml.AliasEvent):
+            raise yaml.composer.ComposerError(
+                None, None, 'an alias (*name) is not read by ROS 2 (rcl refuses the whole '
+                'file): write the value out', self.peek_event().start_mark)
+        return super().compose_node(parent, index)
+
+    def compose_scalar_node(self, anchor):
+        """Compose a scalar; an explicit !!str tag counts as quoting."""
+        explicit = self.peek_event().tag == 'tag:yaml.org,2002:str'
+        node = super().compose_scalar_node(anchor)
+        if explicit:
+            if node.value == '':
+                raise yaml.constructor.ConstructorError(
+                    None, None, 'an empty !!str (rcl refuses it)', node.start_mark)
+            node.style = "'"
+        return node
+
+    def flatten_mapping(self, node):
+        """Refuse YAML merge keys, which rcl's parser does not know."""
+        for key, _ in node.value:
+            if key.tag == 'tag:yaml.org,2002:merge':
+                raise yaml.constructor.ConstructorError(
+                    None, None, 'a merge key (<<) is not read by ROS 2 (rcl): write the '
+                    'values out', key.start_mark)
+        super().flatten_mapping(node)
 
 
 def _scalar(loader, node):
+    if isinstance(node, yaml.SequenceNode):  # !!str on a list: ignored, as rcl does
+        return loader.construct_sequence(node, deep=True)
     return rcl_scalar(node.value, node.style in ("'", '"'))
 
 
@@ -126,8 +174,24 @@ def _flatten(d: dict, prefix: str, source: str) -> Dict[str, Any]:
         elif v is None:
             raise ValueError(f'{key}: has no value in {source}')
         else:
+            if isinstance(v, list):
+                _check_list(key, v, source)
             out[key] = v
     return out
+
+
+def _check_list(key: str, v: list, source: str) -> None:
+    """Refuse what rcl refuses in a list: nested lists, and elements of different types."""
+    if any(isinstance(x, (list, dict)) for x in v):
+        raise ValueError(f'{key}: {v!r} in {source} nests a list or a mapping in a list; a ROS 2 '
+                         'parameter is a flat list of one type (write the values one after '
+                         'the other)')
+    kinds = {bool if isinstance(x, bool) else type(x) for x in v}
+    if len(kinds) > 1:
+        raise ValueError(f'{key}: {v!r} in {source} mixes ' +
+                         ', '.join(sorted(k.__name__ for k in kinds)) +
+                         ' in one list, which ROS 2 refuses (it would not start the node): '
+                         'write every element alike (1.0, not 1, in a list of doubles)')
 
 
 def section_names(node_name: Optional[str]) -> List[str]:
@@ -320,7 +384,14 @@ def validate(params: Dict[str, Any], strict: bool = True) -> Tuple[Dict[str, Any
 
 
 def ros_float(x: float) -> str:
-    """Return a float spelt so that rcl and PyYAML both read it as a double (1.0e-03)."""
+    """Return a float spelt so that rcl and PyYAML both read it as a double (1.0e-03).
+
+    A subnormal (0 < |x| < 2.2e-308) has no such spelling: strtod reports it out of range
+    and rcl keeps the text as a string, so it is a ValueError here.
+    """
+    if x and abs(x) < sys.float_info.min:
+        raise ValueError(f'{x!r} is below the smallest normal double ({sys.float_info.min:g}): '
+                         'ROS 2 would read it back as a string; write 0.0 or a larger value')
     text = repr(float(x))
     if 'e' in text:
         mant, exp = text.split('e')

@@ -68,7 +68,13 @@ def test_yaml_floats_such_as_1e_3_load_as_doubles_in_the_cli(tmp_path):
 @settings(max_examples=200, deadline=None)
 @given(st.floats(allow_nan=False, allow_infinity=False))
 def test_property_dumped_floats_read_back_the_same_here_and_in_pyyaml(x):
+    import sys
     import yaml
+    if x and abs(x) < sys.float_info.min:  # a subnormal: rcl reads no spelling of it
+        with pytest.raises(ValueError, match='below the smallest normal double'):
+            paramfile.ros_float(x)
+        assert paramfile.rcl_scalar(repr(x), False) == repr(x)  # a string, as in rcl
+        return
     text = paramfile.ros_float(x)
     assert paramfile.rcl_scalar(text, False) == x
     assert yaml.safe_load(f'a: {text}')['a'] == x
