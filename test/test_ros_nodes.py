@@ -113,8 +113,11 @@ def test_separate_processes_with_the_same_params_file(ros):
         assert spin_until(ros, lambda: lis.count_publishers('estimate') > 0, 30.0)
         # 250 Hz: this test is about processes and one params file, not throughput; at
         # 1 kHz the in-test listener can fall behind on a loaded 2-core machine
+        # and for this listener's true_state subscription: without it, a listener that
+        # discovered the simulator late (a loaded machine) could get no truth at all
         sim = NodeProcess('simulator_node', '--params-file', cfg, '-p',
-                          'simulator.duration:=3.0', '-p', 'simulator.rate:=250.0')
+                          'simulator.duration:=3.0', '-p', 'simulator.rate:=250.0',
+                          '-p', 'simulator.wait_for_truth_subscriber:=true')
         assert spin_until(ros, lambda: len(lis.estimate) > 600, 40.0)
         spin_for(ros, 1.5)
     finally:
