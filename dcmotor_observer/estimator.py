@@ -292,6 +292,20 @@ class Clock:
         return self.origin + self.count * self.period
 
 
+def wraps(position: np.ndarray) -> int:
+    """Return how often positions within +-pi jump by most of a turn (an angle modulo 2 pi).
+
+    No drive turns its motor by 3/4 of a turn in one sample and stays within +-pi: such
+    jumps are a driver reporting the angle modulo one turn. Non-finite values are passed
+    over.
+    """
+    p = np.asarray(position, dtype=float)
+    p = p[np.isfinite(p)]
+    if len(p) < 2 or np.max(np.abs(p)) > math.pi + 1e-9:
+        return 0
+    return int(np.sum(np.abs(np.diff(p)) > 1.5 * math.pi))
+
+
 def missing_samples(dt, period: float, xp=math):
     """Return how many samples the stamps say are missing in steps dt [s] (floats or arrays).
 

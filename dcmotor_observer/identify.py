@@ -56,7 +56,7 @@ from scipy.linalg import solve_discrete_are
 from scipy.optimize import minimize, minimize_scalar
 from scipy.signal import butter, filtfilt, lfilter
 
-from .estimator import Clock, Limits
+from .estimator import Clock, Limits, wraps
 from .linalg import expm
 from .motors import MotorParameters
 from .noise import process_discretised
@@ -423,8 +423,7 @@ def _regular(s: Dict[str, np.ndarray], result: Identification) -> Dict[str, np.n
                                       'inf): nothing to identify from')
         filled = max(filled, len(grid) - int(good.sum()))
         if name == 'position':
-            jumps = np.abs(np.diff(v[good]))
-            if np.sum(jumps > 0.75 * 2 * math.pi) and np.max(np.abs(v[good])) <= math.pi + 1e-9:
+            if wraps(v):
                 v = v.copy()
                 v[good] = np.unwrap(v[good])
                 result.warnings.append('the positions wrap at +-pi (an angle modulo one turn): '

@@ -67,10 +67,12 @@ import numpy as np
 from . import paramfile
 from .bag import BagReader, BagWriter, FLOAT64, JOINT_STATE, joint_state
 from .config import Config, config_of
+from .estimator import wraps
 from .joints import is_multi, joints_of
 from .paths import config_file
 from .record import CONFIG_KEY
-from .report import disturbance_report, inconsistency, losses, noise_report, optimism
+from .report import disturbance_report, inconsistency, LOSS_SHARE, losses, noise_report, \
+    optimism
 from .stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
 BLOCK = 20000  # samples per Estimator.process call (both methods)
@@ -833,17 +835,20 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
                 return
             table = summary.table(done['batch'], stamps, done['positions'],
                                   source.lookup(stamps, limit))
-            if len(stamps):  # truth without an estimate (a skipped sample) is dropped
-                source.prune(int(stamps[-1]), limit)
+            source.prune(int(stamps[-1]), limit)  # truth without an estimate is dropped
             t2 = time.perf_counter()
             write(stamps, table, done['batch'].physical)
             clock.compute += t2 - t1
             clock.write += time.perf_counter() - t2
 
         pending = None
+        wrapped, last_position = 0, np.empty(0)
         for arrays in source.chunks(BLOCK, clock):
             t1 = time.perf_counter()
             n = len(arrays['t'])
+            if 'position' in arrays:  # an angle reported modulo a turn (a driver's wrap)
+                wrapped += wraps(np.concatenate([last_position, arrays['position']]))
+                last_position = arrays['position'][-1:]
             batch = est.process({k: v for k, v in arrays.items()
                                  if k not in ('stamp_ns', 'seq')})
             done = {'batch': batch, 'stamps': arrays['stamp_ns'][batch.index],
@@ -863,10 +868,20 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
                          f'{"; ".join(rep.warnings) or "no warnings"})')
     cert = cfg.design.certificate()
     warnings = list(rep.warnings) + list(cfg.warnings)
-    finding = inconsistency(est.monitor.state, est.monitor.s, cfg.design.estimate_load)
-    if finding:
-        warnings.append(finding)
-    too_low = optimism(est.monitor.state, est.monitor.run_ratio(), est.monitor.s)
+    causes = []  # what the data did, which a residual cannot tell from a wrong model
+    if wrapped:
+        causes.append(f'the positions wrap at +-pi {wrapped} times (an angle modulo one turn): '
+                      'the observer needs the continuous angle; unwrap it in the driver')
+    back = stream.counts.get('backwards_stamp', 0)
+    if back > LOSS_SHARE * (summary.n + back):
+        causes.append(f'{back} stamps step back from the one before: they jitter by more than '
+                      'the sample period, so the observer steps between wrong times')
+    finding = inconsistency(est.monitor.state, est.monitor.s, cfg.design.estimate_load,
+                            causes)
+    warnings += [finding] if finding else causes
+    # the noise model is judged only on data without such causes
+    too_low = None if causes else optimism(est.monitor.state, est.monitor.run_ratio(),
+                                           est.monitor.s)
     if too_low:
         warnings.append(too_low)
     if not cert.contracting:

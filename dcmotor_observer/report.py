@@ -23,7 +23,7 @@
 """
 
 import math
-from typing import Dict, List, Mapping, Optional
+from typing import Dict, List, Mapping, Optional, Sequence
 
 from .contraction import Certificate
 from .estimator import MonitorSettings, MonitorState
@@ -140,16 +140,23 @@ def optimism(state: MonitorState, run_ratio, settings: MonitorSettings) -> Optio
     return None
 
 
-def inconsistency(state: MonitorState, settings: MonitorSettings,
-                  estimate_load: bool) -> Optional[str]:
-    """Return the monitor's finding in words (None: the residuals fit the noise)."""
+def inconsistency(state: MonitorState, settings: MonitorSettings, estimate_load: bool,
+                  causes: Sequence[str] = ()) -> Optional[str]:
+    """Return the monitor's finding in words (None: the residuals fit the noise).
+
+    ``causes``: what the data are known to have done (wrapped positions, stamps that
+    step back), which then explain the residuals instead of a wrong model.
+    """
     if not state.episodes:
         return None
     text = (f'{state.max_output} residual up to {state.max_ratio:.3g} x its noise-predicted '
             f'value, above {settings.ratio:g} x for {state.inconsistent_time:.3g} s '
             f'({state.episodes} episode{"s" if state.episodes > 1 else ""}'
             + (f', first at t = {state.first_time:.3f} s' if state.first_time is not None else '')
-            + '): the model does not fit the measurements')
+            + ')')
+    if causes:
+        return f'{text}: {"; ".join(causes)} (the residuals follow from that, not the model)'
+    text += ': the model does not fit the measurements'
     if estimate_load:
         text += ('; the load state cannot follow a fast-changing torque (friction at '
                  'reversals?) or the motor data are off: run identify on a recording')

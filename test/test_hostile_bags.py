@@ -118,6 +118,13 @@ def test_every_verb_on_a_hostile_recording_succeeds_sanely_or_says_why(bags, cas
         s = json.loads(p.stdout)
         rmse = s['velocity_rmse_vs_truth [rad/s]']  # None: no estimate met a true stamp
         assert s['samples_estimated'] > 0 and (rmse is None or math.isfinite(rmse)), s
+        text = ' '.join(s['warnings'])
+        said = {'wrapped': 'the positions wrap at +-pi', 'jitter': 'stamps step back'}
+        if case in said:  # the true cause, not a wrong model or noise model
+            assert said[case] in text and 'does not fit' not in text, text
+            assert 'too optimistic' not in text, text
+        if case == 'clean':
+            assert 'does not fit' not in text and 'skipped' not in text, text
     else:
         assert p.returncode == 2 and p.stderr.startswith('error:'), (case, p.stderr)
         assert case in ('text', 'empty', 'cut'), (case, p.stderr)
