@@ -103,6 +103,11 @@ class Limits:
                                                         and value == 0))
             if not ok:
                 raise FieldError(f'Limits.{name}', value, 'must be a finite number > 0')
+        if self.sample_period >= self.max_gap:
+            raise FieldError('Limits.sample_period', self.sample_period,
+                             f'must be below limits.max_gap = {self.max_gap:g} s: with a longer '
+                             'period every step is a gap, and the estimate would restart at '
+                             'every sample')
 
     def magnitude_limit(self, signal: str) -> float:
         """Return the largest magnitude accepted for a named signal."""
@@ -514,7 +519,9 @@ class ResidualMonitor:
         self._sigma = tuple(self.sigma.tolist())  # the per-sample path: plain floats
         self.alpha = -math.expm1(-settings.sample_period / settings.window)
         self.beta = -math.expm1(-settings.sample_period / settings.consistency_window)
-        self._log_a, self._log_b = math.log1p(-self.alpha), math.log1p(-self.beta)
+        # log(1 - a) of the bias correction; a = 1 (a window below a sample period): -inf
+        self._log_a, self._log_b = (math.log1p(-x) if x < 1 else -math.inf
+                                    for x in (self.alpha, self.beta))
         self.fill = max(1, int(round(settings.consistency_window / settings.sample_period)))
         self.state = MonitorState(last_ratio=(0.0,) * m, window_ratio=(0.0,) * m,
                                   max_window_ratio=(0.0,) * m)
@@ -644,8 +651,8 @@ class ResidualMonitor:
                                   np.asarray(self._slow))
         mean = first_order_filter(1.0 - a, a * Rj[:, 0], self._mean)
         count = self._count + np.arange(1, len(tj) + 1)
-        ratio = np.sqrt(ema / -np.expm1(count * math.log1p(-a))[:, None])
-        slow_ratio = np.sqrt(slow / -np.expm1(count * math.log1p(-bb))[:, None])
+        ratio = np.sqrt(ema / -np.expm1(count * self._log_a)[:, None])
+        slow_ratio = np.sqrt(slow / -np.expm1(count * self._log_b)[:, None])
         filled = count >= self.fill
         over = filled & (np.max(slow_ratio, axis=1) > self.s.consistency_ratio)
         self.sums = [x + float(v) for x, v in zip(self.sums, Q.sum(axis=0))]

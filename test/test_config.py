@@ -91,6 +91,8 @@ def test_dump_values_round_trips(tmp_path):
 @pytest.mark.parametrize('params,message', [
     ({'motor.inertia': 1}, 'motor.inertia: 1 is an integer; ROS 2 declares motor.inertia as '
                            'a double: write 1.0'),
+    ({'observer.sample_period': 1e300}, 'observer.sample_period: 1e+300 must be below '
+                                        'limits.max_gap = 0.5 s'),
     ({'motor.inertia': True}, 'motor.inertia: True is a boolean (YAML reads true, yes, on as '
                               'one); ROS 2 declares motor.inertia as a double'),
     ({'observer.gains': [1000, 0.0]}, 'has an integer 1000'),

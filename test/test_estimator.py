@@ -323,6 +323,22 @@ def test_property_the_batch_monitor_equals_the_per_sample_monitor(n, chunks, lev
         assert x.first_time == y.first_time
 
 
+def test_a_monitor_window_below_a_sample_period_still_judges_every_sample():
+    """window << sample period: each average is the last sample alone (a = 1), one way
+    or the other, never a math domain error."""
+    from dcmotor_observer.estimator import ResidualMonitor
+    s = MonitorSettings(residual_std=(1e-3,), output_names=('position',), window=1e-300,
+                        ratio=3.0, min_duration=0.002, sample_period=1e-3, settle=0.0,
+                        consistency_window=1e-300)
+    a, b = ResidualMonitor(s), ResidualMonitor(s)
+    t, r = np.arange(20) * 1e-3, np.full(20, 5e-3)  # 5 x the noise throughout
+    for k in range(20):
+        a.update_one(float(t[k]), [float(r[k])])
+    b.update_block(t, r[:, None])
+    assert a.state.last_ratio == pytest.approx((5.0,)) == b.state.last_ratio
+    assert a.state.episodes == b.state.episodes == 1
+
+
 @pytest.mark.parametrize('observer,far_off', [
     ({'observer.model': 'current_fed', 'observer.tuning': 'paper',
       'observer.estimate_load': False, 'observer.certificate_norm': 'spectral'}, True),
