@@ -368,8 +368,8 @@ def _regular(s: Dict[str, np.ndarray], result: Identification) -> Dict[str, np.n
 
     The fits step the model once per sample period, so a sample that is missing (lost,
     or dropped here for a non-finite value) must not shorten the time between its
-    neighbours: its place on the grid is kept, the values there are interpolated (held
-    out of nothing but seen by nobody: the warning counts them). A gap of more than
+    neighbours: its place on the grid is kept and the values there are interpolated
+    linearly (a warning counts them). A gap of more than
     MAX_FILL periods splits the run; the longest part is fitted. Positions that wrap at
     +-pi (an angle reported modulo a turn) are unwrapped.
     """
