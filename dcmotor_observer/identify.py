@@ -381,11 +381,14 @@ def _regular(s: Dict[str, np.ndarray], result: Identification) -> Dict[str, np.n
             f'identify: {100 * back:.1f} % of the stamps step back from the one before: they '
             'jitter by more than the sample period, so when each sample was taken is not '
             'known; stamp the samples when the driver reads them, or record a steadier clock')
-    order = np.argsort(t[ok], kind='stable')
-    sel = {k: np.asarray(v, dtype=float)[ok][order] for k, v in s.items() if np.ndim(v)}
-    t = sel['t']
-    keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
-    sel = {k: v[keep] for k, v in sel.items()}
+    sel = {k: np.asarray(v, dtype=float) for k, v in s.items() if np.ndim(v)}
+    if not (ok.all() and np.all(np.diff(t) > 0)):  # (a long recording in order: no copy)
+        order = np.argsort(t[ok], kind='stable')
+        sel = {k: v[ok][order] for k, v in sel.items()}
+        t = sel['t']
+        keep = np.concatenate([[True], np.diff(t) > 0]) if len(t) else np.zeros(0, bool)
+        sel = {k: v[keep] for k, v in sel.items()}
+    sel = _representative(sel, result)
     t = sel['t']
     if len(t) < 2:
         return dict(sel, dt=math.nan)
@@ -412,12 +415,16 @@ def _regular(s: Dict[str, np.ndarray], result: Identification) -> Dict[str, np.n
         sel = {name: v[a:b] for name, v in sel.items()}
         k = k[a:b] - k[a]
     grid = np.arange(int(k[-1]) + 1, dtype=float)
-    out = {'t': np.interp(grid, k, sel['t'])}
+    whole = len(grid) == len(k)  # no sample missing: the grid is the samples
+    out = {'t': sel['t'] if whole else np.interp(grid, k, sel['t'])}
     filled = len(grid) - len(k)
     for name, v in sel.items():
         if name == 't':
             continue
         good = np.isfinite(v)
+        if whole and good.all() and not (name == 'position' and wraps(v)):
+            out[name] = v
+            continue
         if not good.any():
             raise IdentificationError(f'identify: every {name} sample is non-finite (NaN or '
                                       'inf): nothing to identify from')
@@ -433,7 +440,6 @@ def _regular(s: Dict[str, np.ndarray], result: Identification) -> Dict[str, np.n
     if filled:
         result.warnings.append(f'{filled} of {len(grid)} samples were missing or non-finite: '
                                'filled by interpolation so that every step is one period')
-    out = _representative(out, dt, result)
     out['dt'] = dt
     return out
 
@@ -441,28 +447,33 @@ def _regular(s: Dict[str, np.ndarray], result: Identification) -> Dict[str, np.n
 MAX_FIT_SECONDS = 60.0  # [s]: a longer recording is fitted on its most excited stretch
 
 
-def _representative(s: Dict[str, np.ndarray], dt: float,
+def _representative(s: Dict[str, np.ndarray],
                     result: Identification) -> Dict[str, np.ndarray]:
     """Return the samples to fit: all of them, or MAX_FIT_SECONDS of a longer recording.
 
-    The fits cost time in proportion to the samples, and a minute of a drive's motion
-    holds what they need: of a longer recording, the stretch (tried every quarter of its
-    length) over which the current varies most is fitted, and a warning says which.
+    The fits cost time and memory in proportion to the samples, and a minute of a drive's
+    motion holds what they need: of a longer recording (samples in stamp order), the
+    stretch (tried every quarter of its length) over which the current varies most is
+    fitted, and a warning says which. Views, not copies.
     """
-    n, N = int(round(MAX_FIT_SECONDS / dt)), len(s['t'])
-    if N <= n:
-        return s
-    i = s['armature_current']
-    c1, c2 = np.concatenate([[0.0], np.cumsum(i)]), np.concatenate([[0.0], np.cumsum(i * i)])
-    starts = np.unique(np.append(np.arange(0, N - n + 1, max(1, n // 4)), N - n))
-    mean = (c1[starts + n] - c1[starts]) / n
-    a = int(starts[np.argmax((c2[starts + n] - c2[starts]) / n - mean * mean)])
     t = s['t']
+    if not len(t) or t[-1] - t[0] <= MAX_FIT_SECONDS:
+        return s
+    i = np.nan_to_num(s['armature_current'])
+    c1, c2 = np.concatenate([[0.0], np.cumsum(i)]), np.concatenate([[0.0], np.cumsum(i * i)])
+    step = MAX_FIT_SECONDS / 4
+    starts = np.searchsorted(t, np.append(np.arange(t[0], t[-1] - MAX_FIT_SECONDS, step),
+                                          t[-1] - MAX_FIT_SECONDS))
+    ends = np.searchsorted(t, t[starts] + MAX_FIT_SECONDS)
+    n = np.maximum(ends - starts, 1)
+    mean = (c1[ends] - c1[starts]) / n
+    j = int(np.argmax((c2[ends] - c2[starts]) / n - mean * mean))
+    a, b = int(starts[j]), int(ends[j])
     result.warnings.append(
         f'the recording is {t[-1] - t[0]:.4g} s long: the fit uses the {MAX_FIT_SECONDS:g} s '
         f'from t = {t[a] - t[0]:.4g} s on (the stretch where the current varies most; the '
         'fits take time in proportion to the samples)')
-    return {k: v[a:a + n] for k, v in s.items()}
+    return {k: v[a:b] for k, v in s.items()}
 
 
 def _check_sign(u: np.ndarray, w: np.ndarray, dt: float) -> None:

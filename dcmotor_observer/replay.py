@@ -76,6 +76,8 @@ from .report import disturbance_report, inconsistency, LOSS_SHARE, losses, noise
 from .stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
 BLOCK = 20000  # samples per Estimator.process call (both methods)
+IDENTIFY_SIGNALS = ('t', 'position', 'armature_current', 'field_current', 'armature_voltage',
+                    'field_voltage')  # what read_samples returns
 READ_MESSAGES = 100_000  # messages per ColumnBlock read
 PLOT_POINTS = 20000
 CHUNK_BYTES = 768 * 1024  # the estimates bag's chunks: rosbag2's default size
@@ -425,12 +427,16 @@ def read_samples(bag: str, config: Optional[str] = None, node: str = 'observer',
                        'spectral'})
         cfg = build(values)
     src = ColumnSamples(reader, SampleStream(cfg), joint_topic)
-    parts = list(src.chunks(BLOCK))
+    # only what identify fits (not the stamps in ns, the order, the optional load): the
+    # memory of a long recording is these arrays, twice while they are joined
+    parts = [{k: v for k, v in p.items() if k in IDENTIFY_SIGNALS} for p in src.chunks(BLOCK)]
     if not parts:
         raise ValueError(f'bag: no usable sample in {bag} (read {src.messages} messages; '
                          f'skipped: {dict(src.stream.counts) or "none"}; '
                          f'{"; ".join(reader.report.warnings) or "no warnings"})')
-    rows = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k != 'seq'}
+    rows = {}
+    for k in list(parts[0]):  # one signal at a time, its blocks freed as it is joined
+        rows[k] = np.concatenate([p.pop(k) for p in parts])
     return rows, reader, cfg, used
 
 
