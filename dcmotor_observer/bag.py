@@ -1071,6 +1071,7 @@ class BagReader:
         self.reorder_bytes = int(reorder_bytes)
         self._infos: Optional[List[_File]] = None
         self._notes: List[str] = []  # warnings of the preparation (decompressing a file)
+        self._damage: List[str] = []  # where files broke off, each read-through
         self._tmp: Optional[str] = None
         self._zstd = zstandard.ZstdDecompressor()
 
@@ -1221,6 +1222,11 @@ class BagReader:
     def _warn(self, text: str) -> None:
         self.report.warnings.append(text)
 
+    def _damaged(self, where: str) -> None:
+        """Note where a file breaks off (the warning, and the reason topics() may give)."""
+        self._damage.append(where)
+        self._warn(f'{where}; the messages before it are used')
+
     # -- messages
 
     def messages(self, topics: Optional[List[str]] = None,
@@ -1294,8 +1300,8 @@ class BagReader:
                 n += 1
                 yield item
         except Exception as e:  # not foreseen: never raise on a bad file
-            self._warn(f'{os.path.basename(fi.path)}: unreadable after {n} messages '
-                       f'({type(e).__name__}: {e}); the messages before it are used')
+            self._damaged(f'{os.path.basename(fi.path)}: unreadable after {n} messages '
+                          f'({type(e).__name__}: {e})')
         order.done(k)
 
     def _merge_chunks(self, k: int, fi: _File, wanted, order: _FileOrder, done: list,
@@ -1407,11 +1413,11 @@ class BagReader:
                             (held[0] > self.reorder_bytes and len(heap) > 1):
                         yield pop()
         except _Damage as e:
-            self._warn(f'{name}: damaged or truncated after {n[0] + len(heap)} messages '
-                       f'({e}); the messages before it are used')
+            self._damaged(f'{name}: damaged or truncated after {n[0] + len(heap)} messages '
+                          f'({e})')
         except Exception as e:  # any other decoding failure of a corrupt file
-            self._warn(f'{name}: unreadable after {n[0] + len(heap)} messages '
-                       f'({type(e).__name__}: {e}); the messages before it are used')
+            self._damaged(f'{name}: unreadable after {n[0] + len(heap)} messages '
+                          f'({type(e).__name__}: {e})')
         while heap:
             yield pop()
         if late[0]:
@@ -1431,15 +1437,15 @@ class BagReader:
         if any(fi.summary is None for fi in files):
             r = self.report
             saved = (list(r.warnings), r.backwards, r.late, dict(r.methods))
+            self._damage = []
             for _ in self.messages(topics=[]):
                 pass
-            found = r.warnings[len(saved[0]):]
             r.warnings, r.backwards, r.late, r.methods = saved[0], saved[1], saved[2], saved[3]
             if not self.report.types:  # nothing readable: say why, not "no topic"
-                why = '; '.join(found or [f'{os.path.basename(fi.path)}: {fi.why}'
-                                          for fi in files if fi.why])
+                why = self._damage or [f'{os.path.basename(fi.path)}: {fi.why}'
+                                       for fi in files if fi.why]
                 raise ValueError(f'bag: {self.path} is damaged, no topic could be read: ' +
-                                 why.replace('; the messages before it are used', ''))
+                                 '; '.join(why))
         return dict(self.report.types)
 
     # -- columns
