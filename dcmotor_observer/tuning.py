@@ -137,19 +137,14 @@ class _Region:
         self.metric: Optional[np.ndarray] = None
         self.searches = 0  # metric searches (the warm metric did not do)
 
-    def inside(self, G: np.ndarray) -> bool:
-        return self.outside(G) is None
-
-    def outside(self, G: np.ndarray) -> Optional[str]:
-        """Return why G's eigenvalues are outside the region (None: inside)."""
+    def spectrum(self, G: np.ndarray) -> Tuple[float, float]:
+        """Return (the largest |lambda|, the largest Re lambda) of A - GC [1/s]."""
         eig = np.linalg.eigvals(self.design.system.error_matrix(G))
-        if np.max(np.abs(eig)) > self.nyquist:
-            return (f'the gains that fast put an eigenvalue of A - GC at |lambda| = '
-                    f'{np.max(np.abs(eig)):.4g} 1/s, beyond pi/dt = {self.nyquist:.4g} 1/s of '
-                    'the sample period')
-        if np.max(eig.real) >= -self.min_rate:
-            return f'the slowest eigenvalue of A - GC is at {np.max(eig.real):.4g} 1/s'
-        return None
+        return float(np.max(np.abs(eig))), float(np.max(eig.real))
+
+    def inside(self, G: np.ndarray) -> bool:
+        peak, slowest = self.spectrum(G)
+        return slowest < -self.min_rate and peak <= self.nyquist
 
     def certified(self, G: np.ndarray) -> bool:
         d = self.design
@@ -258,13 +253,13 @@ def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: 
     std = np.asarray(noise.output_std, dtype=float)
     for name, sj in zip(system.output_names, std):
         if not sj > 0:
-            source = ('sensors.position_noise_std or sensors.encoder_counts_per_rev'
-                      if name == 'position' else 'sensors.current_noise_std')
+            what, source = ('the position', 'sensors.position_noise_std or '
+                            'sensors.encoder_counts_per_rev') if name == 'position' else \
+                ('from a current', 'sensors.current_noise_std')
             raise FieldError('ObserverDesign.tuning', 'auto',
                              f'needs the noise of every measured output, and that of {name} '
-                             f'({"the position" if name == "position" else "from a current"}) is '
-                             f'{sj:g}: auto weighs each measurement by its noise; declare it '
-                             f'({source}), or use tuning paper or manual')
+                             f'({what}) is {sj:g}: auto weighs each measurement by its noise; '
+                             f'declare it ({source}), or use tuning paper or manual')
     region = _Region(design, min_rate, dt)
     last = None
     for attempt in range(8):
@@ -275,8 +270,10 @@ def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: 
                 break  # the degree of stability asked is past what the Riccati solver takes
             raise FieldError('ObserverDesign.tuning', 'auto',
                              f'found no Kalman-Bucy gain for this model and noise ({e})') from e
-        outside = region.outside(G0) if np.all(np.isfinite(G0)) else 'non-finite gains'
-        if outside is None and region.certified(G0):
+        if not np.all(np.isfinite(G0)):
+            break  # a faster shift only asks for larger gains
+        peak, slowest = region.spectrum(G0)
+        if slowest < -min_rate and peak <= nyquist and region.certified(G0):
             G = _refine(system, G0, dt, noise, v, region, maxiter)
             big = float(np.max(np.abs(G), initial=0.0))
             if big > MAX_GAIN:
@@ -284,12 +281,14 @@ def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: 
                                  f'needs gains up to {big:.3g}, beyond the +-{MAX_GAIN:g} a '
                                  'sampled observer can use: lower observer.min_rate')
             return G, region.metric
-        if not np.all(np.isfinite(G0)) or np.max(np.abs(G0), initial=0.0) > MAX_GAIN:
+        if np.max(np.abs(G0), initial=0.0) > MAX_GAIN:
             break  # a faster shift only asks for larger gains
-        if outside is not None and 'pi/dt' in outside:
+        if peak > nyquist:
             if attempt == 0:  # the slowest gain asked for is already too fast
                 raise FieldError('ObserverDesign.min_rate', min_rate,
-                                 f'cannot be reached at this sample period: {outside}; '
+                                 f'cannot be reached at this sample period: the gains that '
+                                 f'fast put an eigenvalue of A - GC at |lambda| = {peak:.4g} '
+                                 f'1/s, beyond pi/dt = {nyquist:.4g} 1/s of the sample period; '
                                  'sample faster, or lower observer.min_rate (the declared '
                                  'noise alone may ask for this bandwidth)')
             break  # faster shifts only move the eigenvalues further out
