@@ -309,11 +309,6 @@ class ObserverNode(Node):
                 for name, pub in self._pub_scalar.items():
                     if listened[name]:
                         pub.publish(float64_message(phys[name]))
-            position = (phys['position'],) if 'position' in phys else ()
-            effort = (phys['load_torque'],) if 'load_torque' in phys else ()
-            self._pub_estimate.publish(self._writer((ch.joint,), len(position), len(effort))
-                                       .write(ns, position, (phys['velocity'],), effort))
-            return
         # an array is filled only when every joint has it (JointState: empty or full)
         physical = [phys for _, phys in estimates]
         position = [p['position'] for p in physical] \
