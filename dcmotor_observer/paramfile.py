@@ -97,16 +97,23 @@ def rcl_scalar(text: str, quoted: bool) -> Any:
         t = text.strip()
         hexa = re.match(r'^[+-]?0[xX]', t)
         v = float.fromhex(t) if hexa else float(t)
-        mantissa = re.split('[pP]' if hexa else '[eE]', t)[0]
-        words = re.search('inf|nan', t, re.IGNORECASE)
-        # strtod's ERANGE (rcl then keeps the text as a string): an overflow, or an
-        # underflow to a subnormal or zero from digits that are not all zero
-        if not words and (math.isinf(v) or (abs(v) < sys.float_info.min and
-                                            re.search('[1-9a-fA-F]' if hexa else '[1-9]',
-                                                      mantissa[2:] if hexa else mantissa))):
-            return text
-        return v
+        return text if _out_of_range(t, v, bool(hexa)) else v
     return text
+
+
+def _out_of_range(t: str, v: float, hexa: bool) -> bool:
+    """Return whether strtod reports ERANGE for t (rcl then keeps the text as a string).
+
+    An overflow to inf, or an underflow to a subnormal or zero from digits that are not
+    all zero; inf and nan spelt as words are in range.
+    """
+    if re.search('inf|nan', t, re.IGNORECASE):
+        return False
+    if math.isinf(v):
+        return True
+    mantissa = re.split('[pP]' if hexa else '[eE]', t)[0]
+    digits = re.sub('^[+-]?0[xX]', '', mantissa) if hexa else mantissa
+    return abs(v) < sys.float_info.min and bool(re.search('[1-9a-fA-F]', digits))
 
 
 class _RclLoader(yaml.SafeLoader):
@@ -186,7 +193,7 @@ def _check_list(key: str, v: list, source: str) -> None:
         raise ValueError(f'{key}: {v!r} in {source} nests a list or a mapping in a list; a ROS 2 '
                          'parameter is a flat list of one type (write the values one after '
                          'the other)')
-    kinds = {bool if isinstance(x, bool) else type(x) for x in v}
+    kinds = {type(x) for x in v}
     if len(kinds) > 1:
         raise ValueError(f'{key}: {v!r} in {source} mixes ' +
                          ', '.join(sorted(k.__name__ for k in kinds)) +
