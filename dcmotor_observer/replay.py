@@ -71,7 +71,7 @@ from .estimator import wraps
 from .joints import is_multi, joints_of
 from .paths import config_file
 from .record import CONFIG_KEY
-from .report import disturbance_report, inconsistency, LOSS_SHARE, losses, noise_report, \
+from .report import data_causes, disturbance_report, inconsistency, losses, noise_report, \
     optimism
 from .stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
 
@@ -874,14 +874,7 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
                          f'{"; ".join(rep.warnings) or "no warnings"})')
     cert = cfg.design.certificate()
     warnings = list(rep.warnings) + list(cfg.warnings)
-    causes = []  # what the data did, which a residual cannot tell from a wrong model
-    if wrapped:
-        causes.append(f'the positions wrap at +-pi {wrapped} times (an angle modulo one turn): '
-                      'the observer needs the continuous angle; unwrap it in the driver')
-    back = stream.counts.get('backwards_stamp', 0)
-    if back > LOSS_SHARE * (summary.n + back):
-        causes.append(f'{back} stamps step back from the one before: they jitter by more than '
-                      'the sample period, so the observer steps between wrong times')
+    causes = data_causes(wrapped, stream.counts.get('backwards_stamp', 0), summary.n)
     finding = inconsistency(est.monitor.state, est.monitor.s, cfg.design.estimate_load,
                             causes)
     warnings += [finding] if finding else causes

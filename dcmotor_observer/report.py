@@ -19,9 +19,12 @@
 * :func:`noise_report`: the velocity error the declared noise predicts;
 * :func:`inconsistency`: the residual monitor's finding in words, with a hint;
 * :func:`optimism`: its slow check: the predicted errors too low, and by how much;
-* :func:`losses`: the samples a whole run skipped or never got, when they are many.
+* :func:`losses`: the samples a whole run skipped or never got, when they are many;
+* :func:`data_causes`: wrapped positions and stamps that step back, which explain large
+  residuals (the finding then names them, not a wrong model).
 """
 
+from collections import Counter
 import math
 from typing import Dict, List, Mapping, Optional, Sequence
 
@@ -43,15 +46,32 @@ def losses(skipped: Mapping[str, int], accepted: int, missing: int, sample_perio
     n_skipped = sum(skipped.values())
     total = accepted + n_skipped
     if total and n_skipped > share * total:
-        most = ', '.join(f'{r}: {n}' for r, n in sorted(skipped.items(), key=lambda kv: -kv[1])
-                         [:3])
+        most = ', '.join(f'{r}: {n}' for r, n in Counter(skipped).most_common(3))
         out.append(f'{n_skipped / total:.1%} of the samples were skipped ({most}); the '
                    'estimates cover only the rest')
-    if missing > share * (accepted + n_skipped + missing):
+    if missing > share * (total + missing):
         out.append(f'{missing} samples ({missing / (total + missing):.1%}) are missing by the '
                    f'stamps (steps over 1.5 x observer.sample_period = {sample_period:g} s): '
                    "lost before the recording, or sample_period is not the drive's period")
     return out
+
+
+def data_causes(wrapped: int, backwards: int, accepted: int,
+                share: float = LOSS_SHARE) -> List[str]:
+    """Return what the data did that makes residuals large without a wrong model.
+
+    ``wrapped``: position jumps of an angle reported modulo a turn
+    (:func:`dcmotor_observer.estimator.wraps`); ``backwards``: samples skipped for a stamp
+    behind the one before, counted when more than ``share`` of the samples.
+    """
+    causes = []
+    if wrapped:
+        causes.append(f'the positions wrap at +-pi {wrapped} times (an angle modulo one turn): '
+                      'the observer needs the continuous angle; unwrap it in the driver')
+    if backwards > share * (accepted + backwards):
+        causes.append(f'{backwards} stamps step back from the one before: they jitter by more '
+                      'than the sample period, so the observer steps between wrong times')
+    return causes
 
 
 def disturbance_torque(config) -> float:
