@@ -16,6 +16,7 @@
 
 import os
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -152,3 +153,31 @@ class Busy:
         for p in self.procs:
             p.kill()
             p.wait()
+
+
+def big_endian_joint_state(ns: int, names, position, effort) -> bytes:
+    """Return a sensor_msgs/JointState serialized as CDR big endian (no velocity)."""
+    buf = bytearray(b'\x00\x00\x00\x00')  # CDR, big endian
+
+    def pad(n):
+        buf.extend(b'\x00' * (-(len(buf) - 4) % n))
+
+    def u32(v):
+        pad(4)
+        buf.extend(struct.pack('>I', v))
+
+    def string(text):
+        u32(len(text) + 1)
+        buf.extend(text.encode() + b'\x00')
+
+    buf.extend(struct.pack('>iI', *divmod(ns, 1_000_000_000)))
+    string('')
+    u32(len(names))
+    for n in names:
+        string(n)
+    for values in (position, [], effort):
+        u32(len(values))
+        if values:
+            pad(8)
+            buf.extend(struct.pack(f'>{len(values)}d', *values))
+    return bytes(buf)

@@ -25,7 +25,8 @@ from std_msgs.msg import Float64
 from conftest import ROOT
 from dcmotor_observer.nodes.observer_node import ObserverNode
 from dcmotor_observer.nodes.simulator_node import SimulatorNode
-from ros_helpers import driver, NodeProcess, overrides, spin_for, spin_until
+from ros_helpers import big_endian_joint_state, driver, NodeProcess, overrides, spin_for, \
+    spin_until
 
 pytestmark = pytest.mark.ros
 NS = 1_000_000_000
@@ -76,7 +77,6 @@ def test_any_encoding_of_joint_states_is_estimated_and_garbage_is_counted(ros):
     are skipped, counted, and the node goes on."""
     from rclpy.node import Node
     from dcmotor_observer.nodes.conversions import SENSOR_QOS
-    from test_small_modules import _big_endian_joint_state
     obs = ObserverNode(parameter_overrides=overrides('small_servo.yaml',
                                                      io__current_source='effort'))
     ros.add_node(obs)
@@ -91,7 +91,7 @@ def test_any_encoding_of_joint_states_is_estimated_and_garbage_is_counted(ros):
     for k in range(60):
         ns = 50 * NS + k * 1_000_000
         if k % 3 == 1:
-            js.publish(_big_endian_joint_state(ns, ['motor_joint'], [1e-3 * k], [0.5]))
+            js.publish(big_endian_joint_state(ns, ['motor_joint'], [1e-3 * k], [0.5]))
         else:
             m = JointState(name=['motor_joint'], position=[1e-3 * k], effort=[0.5])
             m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, NS)

@@ -105,46 +105,19 @@ def test_single_joint_states_read_and_write_as_rclpy_serializes(names, frame, da
         assert np.array_equal(a, b, equal_nan=True) and len(a) == len(b)
 
 
-def _big_endian_joint_state(ns, names, position, effort) -> bytes:
-    import struct
-    buf = bytearray(b'\x00\x00\x00\x00')  # CDR, big endian
-
-    def pad(n):
-        buf.extend(b'\x00' * (-(len(buf) - 4) % n))
-
-    def u32(v):
-        pad(4)
-        buf.extend(struct.pack('>I', v))
-
-    def string(text):
-        u32(len(text) + 1)
-        buf.extend(text.encode() + b'\x00')
-
-    buf.extend(struct.pack('>iI', *divmod(ns, NS)))
-    string('')
-    u32(len(names))
-    for n in names:
-        string(n)
-    for values in (position, [], effort):
-        u32(len(values))
-        if values:
-            pad(8)
-            buf.extend(struct.pack(f'>{len(values)}d', *values))
-    return bytes(buf)
-
-
 def test_the_reader_relearns_another_layout_and_declines_big_endian():
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
     from dcmotor_observer.cdr import float64_message, float64_value, JointStateReader
+    from ros_helpers import big_endian_joint_state
     reader = JointStateReader()
     a = JointState(name=['a'], position=[1.0])
     b = JointState(name=['b', 'c'], position=[2.0, 3.0], effort=[4.0, 5.0])
     assert reader.read(serialize_message(a))[1:3] == (('a',), (1.0,))
     assert reader.read(serialize_message(b))[1:] == (('b', 'c'), (2.0, 3.0), (), (4.0, 5.0))
     assert reader.read(serialize_message(a))[1] == ('a',)
-    big = _big_endian_joint_state(7_000_000_123, ['a'], [1.5], [-2.0])
+    big = big_endian_joint_state(7_000_000_123, ['a'], [1.5], [-2.0])
     assert reader.read(big) is None  # CDR_BE: left to rclpy's deserializer (the node does)
     m = deserialize_message(big, JointState)
     assert (m.header.stamp.sec, m.header.stamp.nanosec) == (7, 123)
