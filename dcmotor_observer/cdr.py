@@ -30,6 +30,7 @@ which rows of a batch share a layout's constant bytes (names, frame_id, lengths)
 """
 
 from dataclasses import dataclass
+import operator
 import struct
 from typing import Optional, Sequence, Tuple
 
@@ -240,54 +241,91 @@ _STAMP = struct.Struct('<iI')
 _F64 = struct.Struct('<d')
 
 
+def _fields(layout: JointStateLayout) -> Tuple[str, list]:
+    """Return one struct format that reads the whole of a layout's message, and its fields.
+
+    Fields, in order: ('c', bytes) a run of constant bytes ('s'), ('t',) the stamp
+    ('iI'), ('d', j) array j's float64s; the other bytes (padding, the encapsulation
+    options) are skipped ('x').
+    """
+    kind = ['x'] * layout.size
+    for b in layout.constant.tolist():
+        kind[b] = 'c'
+    kind[4:12] = ['t'] * 8
+    for j, (k, off) in enumerate(zip(layout.counts, layout.offsets)):
+        kind[off:off + 8 * k] = [j] * (8 * k)
+    tpl = layout.template.tobytes()
+    fmt, fields, start = ['<'], [], 0
+    for end in range(1, layout.size + 1):
+        if end < layout.size and kind[end] == kind[start]:
+            continue
+        what, n = kind[start], end - start
+        if what == 'x':
+            fmt.append(f'{n}x')
+        elif what == 'c':
+            fmt.append(f'{n}s')
+            fields.append(('c', tpl[start:end]))
+        elif what == 't':
+            fmt.append('iI')
+            fields.append(('t',))
+        else:
+            fmt.append(f'{n // 8}d')
+            fields += [('d', what)] * (n // 8)
+        start = end
+    return ''.join(fmt), fields
+
+
 class JointStateReader:
     """Decode single JointState messages (the live node's serialized subscription).
 
-    The layout of the last message is kept: a message with the same constant bytes
-    (encapsulation, frame_id, names, lengths; not the padding, which serializers leave
-    uninitialised) is decoded by a few struct calls, with no Python message object.
-    :meth:`read` returns None for bytes this module does not handle (another
-    encapsulation, malformed), which the caller then hands to rclpy's own deserializer.
+    The layout of the last message is kept as one struct over the whole message: a
+    message with the same constant bytes (encapsulation, frame_id, names, lengths; not
+    the padding, which serializers leave uninitialised) is decoded by one unpack and one
+    comparison, with no Python message object. :meth:`read` returns None for bytes this
+    module does not handle (another encapsulation, malformed), which the caller then
+    hands to rclpy's own deserializer.
     """
 
     def __init__(self):
         """Start with no layout."""
         self._layout: Optional[JointStateLayout] = None
-        self._fixed: Tuple[Tuple[int, int, bytes], ...] = ()
-        self._formats: Tuple[Tuple[struct.Struct, int], ...] = ()
 
     def _learn(self, data) -> Optional[JointStateLayout]:
         layout = parse_joint_state(data, max_trailing=None)
         if layout is None:
             return None
-        tpl = layout.template.tobytes()
-        fixed, c = [], layout.constant.tolist()
-        start = 0
-        for j in range(1, len(c) + 1):  # runs of consecutive constant bytes
-            if j == len(c) or c[j] != c[j - 1] + 1:
-                fixed.append((c[start], c[j - 1] + 1, tpl[c[start]:c[j - 1] + 1]))
-                start = j
-        self._layout, self._fixed = layout, tuple(fixed)
-        self._formats = tuple((struct.Struct(f'<{k}d'), off)
-                              for k, off in zip(layout.counts, layout.offsets))
+        fmt, fields = _fields(layout)
+        self._struct = struct.Struct(fmt)
+        at = [0]  # each field's place in the unpacked tuple (the stamp takes two)
+        for f in fields:
+            at.append(at[-1] + (2 if f[0] == 't' else 1))
+        constant = [at[i] for i, f in enumerate(fields) if f[0] == 'c']
+        self._constant = operator.itemgetter(*constant, *constant[:1])  # always a tuple
+        self._expected = self._constant(self._struct.unpack_from(layout.template.tobytes()))
+        self._sec = at[[f[0] for f in fields].index('t')]
+        arrays = []
+        for j in range(3):
+            idx = [at[i] for i, f in enumerate(fields) if f == ('d', j)]
+            arrays.append(slice(idx[0], idx[-1] + 1) if idx else slice(0, 0))
+        self._arrays = tuple(arrays)
+        self._layout = layout
         return layout
 
     def read(self, data) -> Optional[Tuple[int, Tuple[str, ...], tuple, tuple, tuple]]:
         """Return (stamp [ns], names, position, velocity, effort) of one message, or None."""
-        layout = self._layout
-        if layout is None or len(data) < layout.size:
-            layout = self._learn(data)
+        if self._layout is not None and len(data) >= self._struct.size:
+            v = self._struct.unpack_from(data)
+            if self._constant(v) != self._expected:
+                v = None
         else:
-            for a, b, v in self._fixed:
-                if data[a:b] != v:
-                    layout = self._learn(data)
-                    break
-        if layout is None:
-            return None
-        sec, nsec = _STAMP.unpack_from(data, 4)
-        (fp, op), (fv, ov), (fe, oe) = self._formats
-        return (sec * NS + nsec, layout.names, fp.unpack_from(data, op),
-                fv.unpack_from(data, ov), fe.unpack_from(data, oe))
+            v = None
+        if v is None:
+            if self._learn(data) is None:
+                return None
+            v = self._struct.unpack_from(data)
+        k = self._sec
+        p, q, e = self._arrays
+        return v[k] * NS + v[k + 1], self._layout.names, v[p], v[q], v[e]
 
 
 class JointStateWriter:
@@ -295,25 +333,26 @@ class JointStateWriter:
 
     def __init__(self, names: Sequence[str], n_position: int, n_velocity: int,
                  n_effort: int, frame_id: str = ''):
-        """Fix the layout (see :func:`joint_state_layout`)."""
+        """Fix the layout (see :func:`joint_state_layout`) as one struct of the message."""
         self.layout = joint_state_layout(names, n_position, n_velocity, n_effort, frame_id)
-        self._template = self.layout.template.tobytes()
-        self._formats = tuple((struct.Struct(f'<{k}d'), off) for k, off in
-                              zip(self.layout.counts, self.layout.offsets) if k)
-        self._which = tuple(j for j, k in enumerate(self.layout.counts) if k)
+        tpl, (kp, kv, ke), (op, ov, oe) = (self.layout.template.tobytes(),
+                                           self.layout.counts, self.layout.offsets)
+        # constant, stamp, constant, position, constant, velocity, constant, effort,
+        # constant (the padding written as the template's zeros; a run may be empty)
+        self._runs = (tpl[:4], tpl[12:op], tpl[op + 8 * kp:ov], tpl[ov + 8 * kv:oe],
+                      tpl[oe + 8 * ke:])
+        self._struct = struct.Struct('<4siI{}s{}d{}s{}d{}s{}d{}s'.format(
+            len(self._runs[1]), kp, len(self._runs[2]), kv, len(self._runs[3]), ke,
+            len(self._runs[4])))
 
     def write(self, stamp_ns: int, position: Sequence[float], velocity: Sequence[float],
               effort: Sequence[float]) -> bytes:
         """Return the serialized message (stamp [ns]; arrays of the layout's lengths)."""
-        buf = bytearray(self._template)
         sec, nsec = divmod(stamp_ns, NS)
         if not -2 ** 31 <= sec < 2 ** 31:
             raise ValueError('stamp outside builtin_interfaces/Time (int32 seconds)')
-        _STAMP.pack_into(buf, 4, sec, nsec)
-        arrays = (position, velocity, effort)
-        for (fmt, off), j in zip(self._formats, self._which):
-            fmt.pack_into(buf, off, *arrays[j])
-        return bytes(buf)
+        c0, c1, c2, c3, c4 = self._runs
+        return self._struct.pack(c0, sec, nsec, c1, *position, c2, *velocity, c3, *effort, c4)
 
 
 def float64_message(value: float) -> bytes:

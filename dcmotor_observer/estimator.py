@@ -32,7 +32,8 @@
    ``nonfinite_estimate`` and the estimate restarts at the next sample;
 5. **the residual monitor** (:class:`ResidualMonitor`): the output residuals y - C x_hat
    against their noise-predicted size; a sustained excess is an inconsistency (a wrong
-   model, an unmodelled torque), reported, never hidden.
+   model, an unmodelled torque), reported, never hidden. Its recursion is written once,
+   over blocks; the per-sample path queues the residuals (:attr:`Estimator.monitor`).
 
 :meth:`Estimator.process` is its vectorisation over arrays (the replay, the
 simulation): the same rule list, the same policy function (vectorised while stamps
@@ -45,7 +46,6 @@ on fuzzed samples (test_estimator).
 from collections import Counter, deque
 from dataclasses import dataclass, field
 import math
-from operator import mul
 import sys
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -58,6 +58,7 @@ from .linalg import first_order_filter
 CLOCKS = ('stamps', 'regular')
 GATE_WINDOW = 7  # values in the outlier gate's median
 GATE_MIN = 3  # the gate needs at least this many
+MONITOR_QUEUE = 256  # accepted samples the monitor takes at once (Estimator.monitor)
 
 
 @dataclass(frozen=True)
@@ -516,7 +517,6 @@ class ResidualMonitor:
         self.s = settings
         m = len(settings.residual_std)
         self.sigma = np.maximum(np.asarray(settings.residual_std, dtype=float), 1e-300)
-        self._sigma = tuple(self.sigma.tolist())  # the per-sample path: plain floats
         self.alpha = -math.expm1(-settings.sample_period / settings.window)
         self.beta = -math.expm1(-settings.sample_period / settings.consistency_window)
         # log(1 - a) of the bias correction; a = 1 (a window below a sample period): -inf
@@ -573,50 +573,6 @@ class ResidualMonitor:
             if implied is not None:
                 st.implied_torque = implied
 
-    def update_one(self, t: float, residual: Sequence[float]) -> None:
-        """Take one accepted sample's residuals (observer coordinates)."""
-        dt = 0.0 if self._t_prev is None else t - self._t_prev
-        self._t_prev = t
-        if self._start is not None and t - self._start < self.s.settle:
-            self._above_since, self._flagged = None, False
-            return
-        # the same operations as update_block's, in plain floats (numpy costs ~10 us here)
-        a, bb = self.alpha, self.beta
-        ema, slow, sums = self._ema, self._slow, self.sums
-        self._count += 1
-        corr = -math.expm1(self._count * self._log_a)
-        slow_corr = -math.expm1(self._count * self._log_b)
-        ratio, slow_ratio = [], []
-        for j, (rj, sj) in enumerate(zip(residual, self._sigma)):
-            x = rj / sj
-            q = x * x
-            ema[j] = ema[j] + a * (q - ema[j])
-            slow[j] = slow[j] + bb * (q - slow[j])
-            sums[j] += q
-            ratio.append(math.sqrt(ema[j] / corr))
-            slow_ratio.append(math.sqrt(slow[j] / slow_corr))
-        self.judged += 1
-        self._slow_record(slow_ratio, dt if self._count >= self.fill and
-                          max(slow_ratio) > self.s.consistency_ratio else 0.0,
-                          self._count >= self.fill)
-        self._mean = self._mean + a * (residual[0] - self._mean)
-        peak = max(ratio)
-        above = peak > self.s.ratio
-        newly = qualifies = False
-        if above:
-            if self._above_since is None:
-                self._above_since = t
-            if t - self._above_since >= self.s.min_duration:
-                qualifies = True
-                if not self._flagged:
-                    self._flagged = newly = True
-        else:
-            self._above_since, self._flagged = None, False
-        j = ratio.index(peak)
-        self._record(ratio, peak, j, int(newly), t if newly else None,
-                     dt if qualifies else 0.0,
-                     self.s.torque_per_residual * self._mean if qualifies else None)
-
     def _slow_record(self, slow_ratio: List[float], time_added: float,
                      filled: bool) -> None:
         st = self.state
@@ -625,11 +581,12 @@ class ResidualMonitor:
             st.max_window_ratio = tuple(map(max, st.max_window_ratio, slow_ratio))
         st.optimistic_time += time_added
 
-    def update_block(self, t: np.ndarray, R: np.ndarray) -> None:
+    def update(self, t: np.ndarray, R: np.ndarray) -> None:
         """Take the residuals of a run of accepted samples of one estimate (N x m).
 
-        The same recursion as :meth:`update_one`, vectorised: the averages by a first-order filter,
-        the episodes by run lengths.
+        The recursion of the class docstring over the block: the averages by a
+        first-order filter, the episodes by run lengths. Cut anywhere, a run gives the
+        same result: one sample at a time or all at once (test_estimator).
         """
         N = len(t)
         if N == 0:
@@ -747,7 +704,8 @@ class Estimator:
         self.design = design
         self.observer = design.make_observer()
         self._monitor_settings = monitor
-        self.monitor = ResidualMonitor(monitor) if monitor is not None else None
+        self._monitor = ResidualMonitor(monitor) if monitor is not None else None
+        self._queued: Tuple[list, list, list] = ([], [], [])  # t, y, x_hat (see monitor)
         self.configure(design, limits, monitor, current_noise_std)
 
     # ------------------------------------------------------------ configuration
@@ -760,6 +718,7 @@ class Estimator:
         change): no jump. Adding or removing the load state re-initialises at the next
         sample.
         """
+        self._flush()  # the queued residuals belong to the old design
         same = (design.model.name == self.design.model.name and
                 design.system.n == self.design.system.n)
         if same:
@@ -767,7 +726,6 @@ class Estimator:
         else:
             self.observer = design.make_observer()
         self.design = design
-        self._C_rows = tuple(tuple(row) for row in design.system.C.tolist())  # per sample
         old_clock = getattr(self, 'clock', None)
         self.clock = Clock(limits)
         if old_clock is not None:
@@ -791,7 +749,27 @@ class Estimator:
             self.gate.history = old.history
         if monitor is not None and monitor != self._monitor_settings:
             self._monitor_settings = monitor
-            self.monitor = ResidualMonitor(monitor)
+            self._monitor = ResidualMonitor(monitor)
+
+    @property
+    def monitor(self) -> Optional[ResidualMonitor]:
+        """Return the residual monitor (None: none), up to date with every accepted sample.
+
+        :meth:`process_one` queues each sample's output and estimate, and the monitor
+        takes the queue as one block (:meth:`ResidualMonitor.update`) when it is read, when
+        an estimate ends, and every :data:`MONITOR_QUEUE` samples: the same numbers as one
+        sample at a time, at a fraction of the cost per sample.
+        """
+        self._flush()
+        return self._monitor
+
+    def _flush(self) -> None:
+        t, y, x = self._queued
+        if t:
+            self._queued = ([], [], [])
+            Y = np.array(y, dtype=float)
+            self._monitor.update(np.array(t, dtype=float),
+                                 Y - np.array(x, dtype=float) @ self.design.system.C.T)
 
     @property
     def required(self) -> Tuple[str, ...]:
@@ -863,7 +841,7 @@ class Estimator:
         self.clock.restart()
         self.gate.clear()
         self.counts.events[label] += 1
-        if self.monitor is not None:
+        if self._monitor is not None:
             self.monitor.new_estimate(t)
 
     # ------------------------------------------------------------ the definition
@@ -900,9 +878,13 @@ class Estimator:
             self._skipped('nonfinite_estimate')
             obs.reset()
             return None
-        if self.monitor is not None:
-            self.monitor.update_one(sample['t'], [yi - sum(map(mul, row, s))
-                                                  for yi, row in zip(y, self._C_rows)])
+        if self._monitor is not None:
+            t_queue, y_queue, x_queue = self._queued
+            t_queue.append(sample['t'])
+            y_queue.append(y)
+            x_queue.append(s)
+            if len(t_queue) >= MONITOR_QUEUE:
+                self._flush()
         self.counts.accepted += 1
         return phys
 
@@ -954,14 +936,14 @@ class Estimator:
                     self.observer.reset()
                     rows_out.append((states[:j], {k: v[:j] for k, v in phys.items()}))
                     index_out.append(keep)
-                    self._monitor(t[keep], Y[:j], states[:j])
+                    self._judge(t[keep], Y[:j], states[:j])
                     skipped.append((int(idx[j]), 'nonfinite_estimate'))
                     restart = int(idx[j]) + 1
                     break
                 rows_out.append((states, phys))
                 index_out.append(idx)
                 self._gated(idx, hits, events)
-                self._monitor(t[idx], Y, states)
+                self._judge(t[idx], Y, states)
             # the time policy's skips stand up to a restart; past it, the plan is redone
             skipped += [sk for sk in planned_skips if restart is None or sk[0] < restart]
             if restart is None:
@@ -1007,6 +989,6 @@ class Estimator:
         if hits.any():
             self.counts.events['current_outlier'] += int(hits.sum())
 
-    def _monitor(self, t: np.ndarray, Y: np.ndarray, states: np.ndarray) -> None:
-        if self.monitor is not None and len(t):
-            self.monitor.update_block(t, Y - states @ self.design.system.C.T)
+    def _judge(self, t: np.ndarray, Y: np.ndarray, states: np.ndarray) -> None:
+        if self._monitor is not None and len(t):
+            self.monitor.update(t, Y - states @ self.design.system.C.T)

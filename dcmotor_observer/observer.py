@@ -38,8 +38,9 @@ one expm per 1 us of dt, corrected to the exact dt.
 """
 
 from collections import OrderedDict
+from itertools import repeat
 from operator import mul
-from typing import Optional, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -93,6 +94,16 @@ def foh_matrices(M: np.ndarray, dts: np.ndarray
 
 
 GRID_NS = 1000  # dt cache grid [ns]: one exact expm per 1 us of dt
+STEADY_STEPS = 64  # exact steps (a regular clock's whole periods) kept ready per sample
+
+
+def _products(rows: List[list], v: list) -> list:
+    """Return the matrix-vector product rows @ v in plain floats.
+
+    sum(row_i * v) of each row, all inside C calls (no Python frame per row: this is
+    the live path's step).
+    """
+    return list(map(sum, map(map, repeat(mul, len(rows)), rows, repeat(v, len(rows)))))
 
 
 class _Discretisation:
@@ -103,7 +114,8 @@ class _Discretisation:
     R(dt) = R(k GRID_NS) exp(H d) = sum_j P_j d^j, P_j = R(k GRID_NS) H^j / j!:
     the Taylor series of exp(H d), cut at the order J where the remainder
     (|H| d)^(J+1) / (J+1)! is below 1e-16 (J <= 12; beyond that, or for dt
-    below the grid, R is computed exactly). d = 0 (a steady rate) is exact.
+    below the grid, R is computed exactly, and cached by dt). d = 0 (a steady rate)
+    is exact.
     """
 
     def __init__(self, M: np.ndarray, cache_size: int):
@@ -111,7 +123,8 @@ class _Discretisation:
         self.n = M.shape[0]
         self.H = generator(M)
         self.size = cache_size
-        self.cache: OrderedDict = OrderedDict()
+        self.cache: OrderedDict = OrderedDict()  # grid point k -> P stack
+        self.exact: OrderedDict = OrderedDict()  # dt [ns] -> R, where no series is used
         h = np.linalg.norm(self.H, 2) * GRID_NS * 0.5e-9
         self.order = None
         if h < 0.5:
@@ -157,8 +170,15 @@ class _Discretisation:
         the state vector, not the matrices.
         """
         k = (dt_ns + GRID_NS // 2) // GRID_NS
-        if self.order is None or k == 0:
-            return foh_rows(self.M, np.array([dt_ns * 1e-9]))[0], None
+        if self.order is None or k == 0:  # exact, cached by dt (a regular clock: a few)
+            R = self.exact.get(dt_ns)
+            if R is None:
+                R = self.exact[dt_ns] = foh_rows(self.M, np.array([dt_ns * 1e-9]))[0]
+                if len(self.exact) > self.size:
+                    self.exact.popitem(last=False)
+            else:
+                self.exact.move_to_end(dt_ns)
+            return R, None
         P = self.cache.get(k)
         if P is None:
             P = self._grid([k])[0]
@@ -365,7 +385,7 @@ class Observer:
         s = self.system
         self._BG = np.hstack([s.B, G, s.Z]).tolist()  # w = [B G Z] [u; y; tau] + g(y, u)
         self._g_zero = getattr(s.g_columns, 'is_zero', False)
-        self._steady = None  # (dt_ns, R rows as lists) of the last single step
+        self._steady: dict = {}  # dt [ns] -> (R rows as lists, 1/dt, None, fused): exact
         if getattr(self, '_last', None) is not None:
             y, u, tau = self._last
             self._w = self.injection(np.asarray(y, dtype=float)[None],
@@ -489,21 +509,24 @@ class Observer:
             if not t > self.t:
                 raise ValueError(f't: {t!r} does not follow the last sample time {self.t!r}')
             dt_ns = max(int(round((t - self.t) * 1e9)), 1)
-            if self._steady is None or self._steady[0] != dt_ns:
+            step = self._steady.get(dt_ns)
+            if step is None:
                 P, pw = self._disc.poly_one(dt_ns)
-                if pw is None:  # a steady rate: R as lists, for plain-float products
+                if pw is None:  # a steady rate (or a few periods): R as lists, kept
                     inv = 1e9 / dt_ns
-                    self._steady = (dt_ns, P.tolist(), inv, None,
-                                    self._fused(P, inv) if self._g_zero else None)
+                    step = (P.tolist(), inv, None, self._fused(P, inv) if self._g_zero
+                            else None)
+                    if len(self._steady) >= STEADY_STEPS:
+                        self._steady.clear()
+                    self._steady[dt_ns] = step
                 else:  # jitter: R(dt) v = sum_j d^j P_j v, in two small products
-                    self._steady = (dt_ns, P.reshape(-1, 3 * s.n), 1e9 / dt_ns, pw, None)
-            _, R, inv_dt, pw, fused = self._steady
+                    step = (P.reshape(-1, 3 * s.n), 1e9 / dt_ns, pw, None)
+            R, inv_dt, pw, fused = step
             yp, up, taup = self._last
             if fused is not None:  # w = [B G Z] z is linear: one product, no w needed
                 z = list(up) + list(yp) + [taup] + list(up if self.zoh else u) + list(y) + [tau]
                 if max(map(abs, z)) < fused[1]:  # else as below (the same overflows)
-                    v = list(self.x) + z
-                    x = [sum(map(mul, row, v)) for row in fused[0]]
+                    x = _products(fused[0], list(self.x) + z)
                     self.x, self.t, self._w, self._last = x, t, None, (y, u, tau)
                     return x
             w = self._w_one(y, u, tau)
@@ -511,7 +534,7 @@ class Observer:
             wr = self._w_one(y, up, tau) if self.zoh else w
             v = list(self.x) + list(wp) + [(a - b) * inv_dt for a, b in zip(wr, wp)]
             if pw is None:
-                x = [sum(map(mul, row, v)) for row in R]
+                x = _products(R, v)
             else:
                 x = (pw @ (R @ v).reshape(len(pw), s.n)).tolist()
         self.x = x

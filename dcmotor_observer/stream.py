@@ -89,8 +89,8 @@ class SampleAssembler:
     """Join a trigger's values with the latest values of the held signals.
 
     ``hold(name, value, t_rx)`` stores a held signal received at t_rx [s];
-    ``trigger(t, values, t_rx)`` returns ``(sample, None)`` with every signal, or
-    ``(None, reason)`` when a needed held signal has not arrived or is stale. Optional
+    ``complete(sample, t_rx)`` adds every held signal to a trigger's sample, or returns
+    the reason it cannot: a needed held signal has not arrived or is stale. Optional
     signals (the known load torque) default to 0.
     """
 
@@ -106,26 +106,23 @@ class SampleAssembler:
         """Store the latest value of a held signal."""
         self._latest[name] = (float(value), float(t_rx))
 
-    def trigger(self, t: float, values: Dict[str, float], t_rx: float
-                ) -> Tuple[Optional[Dict[str, float]], Optional[str]]:
-        """Return the assembled sample at time t, or None and the reason it cannot be made."""
-        sample = dict(values)
-        sample['t'] = t
+    def complete(self, sample: Dict[str, float], t_rx: float) -> Optional[str]:
+        """Add the held signals to a trigger's sample (in place); return why not, or None."""
+        latest, timeout = self._latest, self.stale_timeout
         for name in self.held:
-            got = self._latest.get(name)
+            got = latest.get(name)
             if got is None:
-                return None, f'waiting_for:{name}'
-            value, rx = got
-            if t_rx - rx > self.stale_timeout:
-                return None, f'stale:{name}'
-            sample[name] = value
+                return f'waiting_for:{name}'
+            if t_rx - got[1] > timeout:
+                return f'stale:{name}'
+            sample[name] = got[0]
         for name in self.optional:
-            got = self._latest.get(name)
-            if got is not None and t_rx - got[1] <= self.stale_timeout:
+            got = latest.get(name)
+            if got is not None and t_rx - got[1] <= timeout:
                 sample[name] = got[0]
             else:
                 sample.setdefault(name, 0.0)
-        return sample, None
+        return None
 
 
 class SampleStream:
@@ -142,6 +139,8 @@ class SampleStream:
         self.time = TimeBase()
         self.trigger_topic, self.held_topics, self.joint_signals = \
             input_topics(design.model.signals, self.current_source)
+        self._position_in_joint = 'position' in self.joint_signals
+        self._current_in_joint = 'armature_current' in self.joint_signals
         self.assembler = SampleAssembler(self.held_topics, config.limits.stale_timeout)
         self.skips: Counter = Counter()  # reasons found before the estimator
         self.period: Counter = Counter()  # skips and accepted samples since take_period()
@@ -173,35 +172,37 @@ class SampleStream:
     def joint_state(self, stamp_ns: int, names: Sequence[str], positions: Sequence[float],
                     efforts: Sequence[float], rx_ns: int) -> Optional[Dict[str, float]]:
         """Take a JointState (stamp 0: use rx_ns); return the sample or None (counted)."""
-        self.estimator.seen(stamp_ns or rx_ns)
+        ns = stamp_ns or rx_ns
+        self.estimator.seen(ns)
         k = self._joint_index(names)
         if k < 0:
             self.skip(f'missing_joint:{self.joint}')
             return None
-        values = {}
-        if 'position' in self.joint_signals:
+        sample = {}
+        if self._position_in_joint:
             if k >= len(positions):
                 self.skip('short_position_array')
                 return None
-            values['position'] = float(positions[k])
-        if 'armature_current' in self.joint_signals:
+            sample['position'] = float(positions[k])
+        if self._current_in_joint:
             if k >= len(efforts):
                 self.skip('short_effort_array')
                 return None
-            values['armature_current'] = float(efforts[k]) * self.effort_scale
-        return self._trigger(stamp_ns or rx_ns, values, rx_ns)
+            sample['armature_current'] = float(efforts[k]) * self.effort_scale
+        return self._complete(sample, ns, rx_ns)
 
     def scalar(self, name: str, value: float, rx_ns: int) -> Optional[Dict[str, float]]:
         """Take a scalar signal received at rx_ns; return a sample if it is the trigger."""
         if name == self.trigger_topic:
             self.estimator.seen(rx_ns)
-            return self._trigger(rx_ns, {name: float(value)}, rx_ns)
+            return self._complete({name: float(value)}, rx_ns, rx_ns)
         self.assembler.hold(name, float(value), rx_ns / NS)
         return None
 
-    def _trigger(self, ns: int, values: Dict[str, float], rx_ns: int):
-        sample, why = self.assembler.trigger(self.time.seconds(ns), values, rx_ns / NS)
-        if sample is None:
+    def _complete(self, sample: Dict[str, float], ns: int, rx_ns: int):
+        sample['t'] = self.time.seconds(ns)
+        why = self.assembler.complete(sample, rx_ns / NS)
+        if why is not None:
             self.skip(why)
             return None
         sample['stamp_ns'] = ns

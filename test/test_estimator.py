@@ -201,15 +201,15 @@ def test_an_overflowing_single_sample_estimate_is_skipped_and_restarted_not_rais
 
 def test_assembler_holds_latest_and_reports_missing_or_stale():
     a = SampleAssembler(('armature_current', 'armature_voltage'), stale_timeout=0.5)
-    sample, why = a.trigger(0.0, {'position': 1.0}, 0.0)
-    assert sample is None and why == 'waiting_for:armature_current'
+    sample = {'t': 0.0, 'position': 1.0}
+    assert a.complete(sample, 0.0) == 'waiting_for:armature_current'
     a.hold('armature_current', 0.3, 0.0)
     a.hold('armature_voltage', 5.0, 0.0)
-    sample, why = a.trigger(0.1, {'position': 1.0}, 0.1)
-    assert why is None and sample == {'t': 0.1, 'position': 1.0, 'armature_current': 0.3,
-                                      'armature_voltage': 5.0, 'load_torque': 0.0}
-    sample, why = a.trigger(1.0, {'position': 1.0}, 1.0)
-    assert sample is None and why == 'stale:armature_current'
+    sample = {'t': 0.1, 'position': 1.0}
+    assert a.complete(sample, 0.1) is None
+    assert sample == {'t': 0.1, 'position': 1.0, 'armature_current': 0.3,
+                      'armature_voltage': 5.0, 'load_torque': 0.0}
+    assert a.complete({'t': 1.0, 'position': 1.0}, 1.0) == 'stale:armature_current'
 
 
 def test_a_design_change_applies_to_the_next_initialisation_too():
@@ -300,8 +300,9 @@ def _monitor(sigma=(1e-3,), ratio=3.0, **kw):
 
 @settings(max_examples=60, deadline=None)
 @given(st.integers(50, 400), st.integers(1, 6), st.floats(0.0, 20.0), st.data())
-def test_property_the_batch_monitor_equals_the_per_sample_monitor(n, chunks, level, data):
-    """Residuals of random size, cut into random blocks: the same episodes, times, ratios."""
+def test_property_the_monitor_gives_the_same_cut_anywhere(n, chunks, level, data):
+    """Residuals of random size, one sample at a time or cut into random blocks: the same
+    episodes, times, ratios."""
     from dcmotor_observer.estimator import ResidualMonitor
     rng = np.random.default_rng(data.draw(st.integers(0, 2 ** 31)))
     t = np.arange(n) * 1e-3
@@ -310,11 +311,11 @@ def test_property_the_batch_monitor_equals_the_per_sample_monitor(n, chunks, lev
     a.new_estimate(0.0)
     b.new_estimate(0.0)
     for k in range(n):
-        a.update_one(float(t[k]), [float(r[k])])
+        a.update(t[k:k + 1], r[k:k + 1, None])
     cuts = sorted(set(data.draw(st.lists(st.integers(1, n - 1), max_size=chunks)))) + [n]
     start = 0
     for c in cuts:
-        b.update_block(t[start:c], r[start:c, None])
+        b.update(t[start:c], r[start:c, None])
         start = c
     for x, y in ((a.state, b.state), (a.period, b.period)):
         assert x.episodes == y.episodes
@@ -333,8 +334,8 @@ def test_a_monitor_window_below_a_sample_period_still_judges_every_sample():
     a, b = ResidualMonitor(s), ResidualMonitor(s)
     t, r = np.arange(20) * 1e-3, np.full(20, 5e-3)  # 5 x the noise throughout
     for k in range(20):
-        a.update_one(float(t[k]), [float(r[k])])
-    b.update_block(t, r[:, None])
+        a.update(t[k:k + 1], r[k:k + 1, None])
+    b.update(t, r[:, None])
     assert a.state.last_ratio == pytest.approx((5.0,)) == b.state.last_ratio
     assert a.state.episodes == b.state.episodes == 1
 

@@ -195,7 +195,7 @@ class ObserverNode(Node):
         self._node_clock = self.get_clock()
         self._writers: Dict[tuple, JointStateWriter] = {}  # (names, lengths) -> writer
         self._pub_estimate = self.create_publisher(JointState, 'estimate', qos)
-        self._listened: Dict[str, bool] = {}  # optional topic -> has a subscriber
+        self._optional: Tuple[tuple, ...] = ()  # (signal, publisher) to publish to
         if not self.multi:
             self._pub_velocity = self.create_publisher(Float64, 'velocity', qos)
             self._pub_scalar = {name: self.create_publisher(Float64, f'estimate/{name}', qos)
@@ -223,11 +223,22 @@ class ObserverNode(Node):
                 f'({ch.cfg.motor.kind} motor, {model.equation}), {ch.cert.reason}; inputs: '
                 f'{", ".join(ch.topic(t) for t in ch.stream.topics)}')
 
+    def _configure(self, joint: str, cfg: Config, cert) -> None:
+        """Apply an accepted configuration to a joint from the next sample on."""
+        self.channels[joint].configure(cfg, cert)
+        if not self.multi:  # io.publish_* may have changed
+            self._count_listeners()
+
     def _count_listeners(self) -> None:
-        """Note which optional topics (velocity, estimate/<signal>) have a subscriber."""
-        self._listened['velocity'] = self._pub_velocity.get_subscription_count() > 0
-        for name, pub in self._pub_scalar.items():
-            self._listened[name] = pub.get_subscription_count() > 0
+        """Note the optional topics (velocity, estimate/<signal>) to publish: on, and heard."""
+        cfg = self.channels[self.joints[0]].cfg
+        out = []
+        if cfg['io.publish_velocity'] and self._pub_velocity.get_subscription_count() > 0:
+            out.append(('velocity', self._pub_velocity))
+        if cfg['io.publish_signal_estimates']:
+            out += [(name, pub) for name, pub in self._pub_scalar.items()
+                    if pub.get_subscription_count() > 0]
+        self._optional = tuple(out)
 
     @staticmethod
     def _estimated(cfg: Config):
@@ -295,29 +306,29 @@ class ObserverNode(Node):
 
     def _publish(self, estimates: List[Tuple[Channel, Dict[str, float]]], ns: int) -> None:
         """Publish the estimates of one input message (one joint, or several)."""
-        for ch, _ in estimates:
-            ch.published += 1
         self.published += 1
         if self.retune is not None:
             self.retune.samples += 1
-        if not self.multi:
-            ch, phys = estimates[0]
-            cfg, listened = ch.cfg, self._listened
-            if cfg['io.publish_velocity'] and listened['velocity']:
-                self._pub_velocity.publish(float64_message(phys['velocity']))
-            if cfg['io.publish_signal_estimates']:
-                for name, pub in self._pub_scalar.items():
-                    if listened[name]:
-                        pub.publish(float64_message(phys[name]))
+        if self._optional:
+            phys = estimates[0][1]
+            for name, pub in self._optional:
+                pub.publish(float64_message(phys[name]))
+        names, position, velocity, effort = [], [], [], []
+        for ch, phys in estimates:  # one loop, no comprehension: the per-sample path
+            ch.published += 1
+            names.append(ch.joint)
+            velocity.append(phys['velocity'])
+            if 'position' in phys:
+                position.append(phys['position'])
+            if 'load_torque' in phys:
+                effort.append(phys['load_torque'])
         # an array is filled only when every joint has it (JointState: empty or full)
-        physical = [phys for _, phys in estimates]
-        position = [p['position'] for p in physical] \
-            if all('position' in p for p in physical) else ()
-        effort = [p['load_torque'] for p in physical] \
-            if all('load_torque' in p for p in physical) else ()
-        names = tuple(ch.joint for ch, _ in estimates)
-        self._pub_estimate.publish(self._writer(names, len(position), len(effort)).write(
-            ns, position, [p['velocity'] for p in physical], effort))
+        if len(position) < len(names):
+            position = ()
+        if len(effort) < len(names):
+            effort = ()
+        self._pub_estimate.publish(self._writer(tuple(names), len(position), len(effort))
+                                   .write(ns, position, velocity, effort))
 
     def _writer(self, names: Tuple[str, ...], n_position: int,
                 n_effort: int) -> JointStateWriter:
@@ -441,7 +452,7 @@ class ObserverNode(Node):
         names = [p.name for p in changes]
         quiet = all(self._joint_of(n)[1] in TUNED for n in names)
         for joint, (cfg, cert) in pending.items():
-            self.channels[joint].configure(cfg, cert)
+            self._configure(joint, cfg, cert)
             if not quiet:
                 self.get_logger().info(f'parameters changed ({", ".join(names)})'
                                        f'{" for " + joint if self.multi else ""}: '
@@ -503,7 +514,7 @@ class ObserverNode(Node):
             self._set_later(list(r.previous.values()))
         else:
             for joint, (cfg, cert) in results.items():
-                self.channels[joint].configure(cfg, cert)
+                self._configure(joint, cfg, cert)
                 for w in cfg.warnings:
                     self.get_logger().warn(w)
             reasons = '; '.join(f'{j + ": " if self.multi else ""}{c.reason}'
