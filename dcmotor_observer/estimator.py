@@ -753,7 +753,7 @@ class Estimator:
 
     @property
     def monitor(self) -> Optional[ResidualMonitor]:
-        """Return the residual monitor (None: none), up to date with every accepted sample.
+        """Return the residual monitor, up to date with every accepted sample; or None.
 
         :meth:`process_one` queues each sample's output and estimate, and the monitor
         takes the queue as one block (:meth:`ResidualMonitor.update`) when it is read, when
