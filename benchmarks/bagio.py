@@ -45,7 +45,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from dcmotor_observer.bag import BagReader, BagWriter, joint_state  # noqa: E402
+from dcmotor_observer.io.bag import BagReader, BagWriter, joint_state  # noqa: E402
 
 FLOAT = 'std_msgs/msg/Float64'
 JOINT = 'sensor_msgs/msg/JointState'

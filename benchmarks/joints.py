@@ -62,8 +62,8 @@ JOINTS = 6
 
 def files(tmp: str) -> dict:
     """Write the parameter files of the three set-ups; return their paths."""
-    from dcmotor_observer import paramfile
-    from dcmotor_observer.nodes.demo import joints_file
+    from dcmotor_observer.params import paramfile
+    from dcmotor_observer.tools.demo import joints_file
     base = os.path.join(ROOT, 'config', 'small_servo.yaml')
     six = joints_file(base, JOINTS, tmp)
     params = paramfile.load(six)
@@ -125,11 +125,11 @@ def source(path: str, duration: float, subscribers: int) -> int:
     """
     import rclpy
     from sensor_msgs.msg import JointState
-    from dcmotor_observer import paramfile
-    from dcmotor_observer.config import load_joints
-    from dcmotor_observer.joints import is_multi
     from dcmotor_observer.nodes.conversions import SENSOR_QOS
-    from dcmotor_observer.simulation import run_plant
+    from dcmotor_observer.params import paramfile
+    from dcmotor_observer.params.config import load_joints
+    from dcmotor_observer.params.joints import is_multi
+    from dcmotor_observer.sim.simulation import run_plant
     cfgs = load_joints(path, 'simulator', observer=False)
     multi = is_multi(paramfile.load(path, 'simulator'))
     runs = [run_plant(c.scenario(), duration, 1e-3, seed=[c['simulator.seed'], k] if multi
@@ -202,7 +202,7 @@ def run_setup(name: str, observer_files, sim_file: str, duration: float, counter
         cpu = sum(cpu_seconds(p.pid) for p in obs) - before
         report = json.loads(sim.communicate(timeout=30)[0].strip().splitlines()[-1])
     finally:
-        from dcmotor_observer.nodes.demo import stop_processes
+        from dcmotor_observer.tools.demo import stop_processes
         stop_processes(obs + ([sim] if sim else []), timeout=20.0)
     sent = report['sent']
     return {'setup': name, 'cpu_s': cpu, 'sent': sent, 'startup_s': started, 'trace': trace,

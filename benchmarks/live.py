@@ -247,7 +247,7 @@ def one_run(dut: str, executor: str, rate: float, duration: float,
         cpu1, w1 = cpu_seconds(dut_p.pid), time.monotonic()
         sink_out, _ = sink_p.communicate(timeout=60)
     finally:
-        from dcmotor_observer.nodes.demo import stop_processes
+        from dcmotor_observer.tools.demo import stop_processes
         stop_processes([src_p, sink_p, dut_p], timeout=15.0)
     src = json.loads(src_out.strip().splitlines()[-1])
     snk = json.loads(sink_out.strip().splitlines()[-1])

@@ -62,10 +62,10 @@ def write_bag(config: str, seconds: float, path: str, start_ns: int = START) -> 
     checks the messages equal record's).
     """
     import numpy as np
-    from dcmotor_observer.bag import BagWriter
-    from dcmotor_observer.config import load_config
-    from dcmotor_observer.record import CONFIG_KEY
-    from dcmotor_observer.simulation import run_plant
+    from dcmotor_observer.commands.record import CONFIG_KEY
+    from dcmotor_observer.io.bag import BagWriter
+    from dcmotor_observer.params.config import load_config
+    from dcmotor_observer.sim.simulation import run_plant
     cfg = load_config(config, 'simulator', observer=False)
     run = run_plant(cfg.scenario(), seconds, 1.0 / cfg['simulator.rate'])
     joint = cfg['io.joint_name']
@@ -106,7 +106,7 @@ def status(key):  # VmRSS now, VmHWM its peak (ru_maxrss would count the parent'
                 return int(line.split()[1]) * 1024
 what, bag, out = sys.argv[1:4]
 from mcap.reader import make_reader
-from dcmotor_observer.replay import replay
+from dcmotor_observer.commands.replay import replay
 import numpy, scipy.linalg, scipy.signal  # noqa: imports not timed
 base = status('VmRSS')
 t0 = time.perf_counter()
@@ -145,7 +145,7 @@ def run(seconds: float, config: str, folder: str, use_record: bool, rounds: int)
     bag = os.path.join(folder, 'bag')
     t0 = time.perf_counter()
     if use_record:
-        from dcmotor_observer.record import record
+        from dcmotor_observer.commands.record import record
         info = record(config, seconds, bag, start_ns=START)
         info = {'samples': info['samples']}
     else:

@@ -83,14 +83,14 @@ import numpy as np  # noqa: E402, I100
 import peers  # noqa: E402
 from scipy.linalg import expm  # noqa: E402
 
-from dcmotor_observer.config import build, load_config  # noqa: E402
-from dcmotor_observer.estimator import Estimator, OutlierGate  # noqa: E402
-from dcmotor_observer.identify import identify  # noqa: E402
-from dcmotor_observer.identify_bag import _seed_values  # noqa: E402
-from dcmotor_observer.motors import make_observer_model  # noqa: E402
-from dcmotor_observer.noise import inputs_for  # noqa: E402
-from dcmotor_observer.observer import Observer  # noqa: E402
-from dcmotor_observer.simulation import run_plant  # noqa: E402
+from dcmotor_observer.commands.identify_bag import seed_values  # noqa: E402
+from dcmotor_observer.estimation.estimator import Estimator, OutlierGate  # noqa: E402
+from dcmotor_observer.identify.fit import identify  # noqa: E402
+from dcmotor_observer.model.motors import make_observer_model  # noqa: E402
+from dcmotor_observer.model.noise import inputs_for  # noqa: E402
+from dcmotor_observer.model.observer import Observer  # noqa: E402
+from dcmotor_observer.params.config import build, load_config  # noqa: E402
+from dcmotor_observer.sim.simulation import run_plant  # noqa: E402
 
 DT = 1e-3  # [s]
 SETTLE = 0.5  # [s]: errors before this are the initial transient, not scored
@@ -237,7 +237,7 @@ def identified_values(base, run) -> tuple:
     samples = {k: run.measured[k] for k in IDENTIFY_SIGNALS if k in run.measured}
     samples['t'] = run.stamps  # what the driver stamped (identify finds out if they jitter)
     result = identify(samples, base.motor, structure='auto')
-    values = _seed_values(base)
+    values = seed_values(base)
     for k in DROPPED:
         values.pop(k, None)
     values.update(result.parameters)
@@ -624,8 +624,8 @@ def speed(quick: bool) -> dict:
            'batch per sample [us]': b * 1e6, 'filterpy / step': f / o,
            'filterpy / batch': f / b}
     # replay throughput: end to end (decode, estimate, write) and compute only
-    from dcmotor_observer.record import record
-    from dcmotor_observer.replay import replay
+    from dcmotor_observer.commands.record import record
+    from dcmotor_observer.commands.replay import replay
     seconds = 5.0 if quick else 60.0
     with tempfile.TemporaryDirectory() as tmp:
         bag = os.path.join(tmp, 'bag')
@@ -633,7 +633,7 @@ def speed(quick: bool) -> dict:
         t0 = time.perf_counter()
         s = replay(bag, os.path.join(tmp, 'out'), None, plots=False, progress=False)
         e2e = time.perf_counter() - t0
-        from dcmotor_observer.bag import BagReader
+        from dcmotor_observer.io.bag import BagReader
         t0 = time.perf_counter()
         n_read = sum(1 for m in BagReader(bag).messages() if m.decode() is not None)
         read = time.perf_counter() - t0
@@ -666,10 +666,10 @@ def tuning_speed(quick: bool) -> dict:
     import glob
     import statistics
     import subprocess
-    from dcmotor_observer import paramfile
-    from dcmotor_observer.config import build_joints, tuned_values
-    from dcmotor_observer.record import record
-    from dcmotor_observer.tuning import _CACHE as tuning_cache
+    from dcmotor_observer.commands.record import record
+    from dcmotor_observer.model.tuning import clear_cache
+    from dcmotor_observer.params import paramfile
+    from dcmotor_observer.params.config import build_joints, tuned_values
     rounds = 1 if quick else 3
     per_config = {}
     # the process's first tuning imports what the tuner needs (scipy.optimize): not timed
@@ -680,7 +680,7 @@ def tuning_speed(quick: bool) -> dict:
         cold = {k: v for k, v in params.items() if '.tuned_' not in k}  # no stored gains
         times = []
         for _ in range(rounds):
-            tuning_cache.clear()  # each round tunes (the cache serves a process's repeats)
+            clear_cache()  # each round tunes (the cache serves a process's repeats)
             t0 = time.process_time()
             cfgs = build_joints(cold, strict=False)
             times.append((time.process_time() - t0) / len(cfgs))
@@ -689,7 +689,7 @@ def tuning_speed(quick: bool) -> dict:
                                if k == 'observer.tuning' or k.endswith('.observer.tuning')})
         forced.setdefault('observer.tuning', 'auto')
         for _ in range(rounds):
-            tuning_cache.clear()
+            clear_cache()
             t0 = time.process_time()
             try:
                 build_joints(forced, strict=False)
@@ -704,7 +704,7 @@ def tuning_speed(quick: bool) -> dict:
                 stored[f'{joint}.{k}' if multi else k] = v
         warm = []
         for _ in range(rounds):
-            tuning_cache.clear()
+            clear_cache()
             t0 = time.process_time()
             build_joints(stored, strict=False)
             warm.append((time.process_time() - t0) / len(cfgs))

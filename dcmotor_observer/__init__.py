@@ -14,12 +14,27 @@
 
 """Contraction-certified output-injection velocity observers for DC motors.
 
-The pure core (no ROS): models (:mod:`motors`, :mod:`system`), certificates
-(:mod:`contraction`), the noise prediction (:mod:`noise`), tuning (:mod:`tuning`), the
-design (:mod:`design`), the sampled observer (:mod:`observer`), the per-sample estimator
-(:mod:`estimator`), identification (:mod:`identify`), simulation (:mod:`simulation`),
-the configuration (:mod:`schema`, :mod:`paramfile`, :mod:`config`), bags (:mod:`bag`).
-The ROS 2 shell lives in :mod:`dcmotor_observer.nodes`. The version is package.xml's.
+The layers, each importing only those before it (test_architecture holds it so):
+
+0. :mod:`~dcmotor_observer.model`: motors, error systems, certificates, noise, tuning,
+   the sampled observer (the maths; no I/O, no parameter names);
+1. :mod:`~dcmotor_observer.estimation`: what happens to a sample (checks, time policy,
+   outlier gate, observer step, residual monitor), the assembly of samples from messages,
+   the findings in words;
+2. :mod:`~dcmotor_observer.sim` (simulation) and :mod:`~dcmotor_observer.identify`
+   (identification);
+3. :mod:`~dcmotor_observer.params`: the parameter catalogue, parameter files, joints, the
+   build from values to core objects;
+4. :mod:`~dcmotor_observer.commands`: the verbs (tune, simulate, record, replay,
+   identify, fleet);
+5. :mod:`~dcmotor_observer.nodes`: the ROS 2 shell;
+6. :mod:`~dcmotor_observer.tools`: the demo.
+
+Beside them: :mod:`~dcmotor_observer.io` (MCAP bags and CDR; nothing of the core),
+:mod:`~dcmotor_observer.errors` (the error type every layer raises) and
+:mod:`~dcmotor_observer.paths` (where config/ is), which import nothing of the package,
+and :mod:`~dcmotor_observer.entry`, where every process starts. The version is
+package.xml's.
 """
 
 try:
@@ -27,3 +42,6 @@ try:
     __version__ = _version('dcmotor_observer')
 except Exception:  # not installed (a source checkout on sys.path)
     __version__ = 'unknown'
+
+__all__ = ['__version__', 'commands', 'errors', 'estimation', 'identify', 'io', 'model',
+           'nodes', 'params', 'paths', 'sim', 'tools']

@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""``python -m dcmotor_observer <verb>``: see :mod:`dcmotor_observer.cli`."""
+"""``python -m dcmotor_observer <verb>``: see :mod:`dcmotor_observer.commands.cli`."""
 
 import sys
 

@@ -115,17 +115,17 @@ def player():
 
 def demo():
     """``ros2 run dcmotor_observer demo``."""
-    return start('dcmotor_observer.nodes.demo:main')
+    return start('dcmotor_observer.tools.demo:main')
 
 
 def cli():
     """``python -m dcmotor_observer <verb>``."""
-    return start('dcmotor_observer.cli:main')
+    return start('dcmotor_observer.commands.cli:main')
 
 
 def _verb(name):
     def run():
-        return start(f'dcmotor_observer.cli:{name}_main')
+        return start(f'dcmotor_observer.commands.cli:{name}_main')
     run.__name__ = name
     run.__doc__ = f'``ros2 run dcmotor_observer {name}``.'
     return run

@@ -16,14 +16,13 @@
 
 The core raises :class:`FieldError` with its own field name (``MotorParameters.Rt``);
 the message shows the parameter name a user writes (``motor.armature_resistance``),
-looked up in :data:`dcmotor_observer.schema.PARAMETER_OF`, the one place where the two
-are mapped. A FieldError is a ValueError, so callers that catch ValueError (the CLI, the
-nodes) report it the same way.
+looked up when the message is made in :data:`dcmotor_observer.params.schema.PARAMETER_OF`,
+the one place where the two are mapped. This module imports nothing of the package at
+load, so that every layer can raise it. A FieldError is a ValueError, so callers that
+catch ValueError (the CLI, the nodes) report it the same way.
 """
 
 from typing import Any
-
-from .schema import PARAMETER_OF
 
 
 class FieldError(ValueError):
@@ -37,6 +36,7 @@ class FieldError(ValueError):
     @property
     def parameter(self) -> str:
         """Return the parameter name of the field (the field itself when it has none)."""
+        from .params.schema import PARAMETER_OF  # the catalogue names it (see the module)
         return PARAMETER_OF.get(self.field, self.field)
 
     def message(self) -> str:

@@ -46,7 +46,7 @@ _DOMAINS = itertools.count(0, 37)  # 37 is prime to 100: 100 tests before a doma
 @pytest.fixture
 def ctms():
     """Return the CTMS permanent-magnet motor's Config."""
-    from dcmotor_observer.config import load_config
+    from dcmotor_observer.params.config import load_config
     return load_config(config_path('ctms_pm_motor.yaml'))
 
 

@@ -28,7 +28,7 @@ from rclpy.parameter import Parameter
 
 from conftest import ROOT
 from dcmotor_observer.nodes.conversions import SENSOR_QOS
-from dcmotor_observer.paramfile import load as load_params_file
+from dcmotor_observer.params.paramfile import load as load_params_file
 
 
 def overrides(config: str, **extra) -> List[Parameter]:

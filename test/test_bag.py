@@ -23,11 +23,11 @@ import numpy as np
 import pytest
 
 from conftest import config_path, ROOT
-from dcmotor_observer.bag import BagReader, BagWriter, joint_state
-from dcmotor_observer.config import load_config
-from dcmotor_observer.record import record
-from dcmotor_observer.replay import replay
-from dcmotor_observer.simulation import run_plant
+from dcmotor_observer.commands.record import record
+from dcmotor_observer.commands.replay import replay
+from dcmotor_observer.io.bag import BagReader, BagWriter, joint_state
+from dcmotor_observer.params.config import load_config
+from dcmotor_observer.sim.simulation import run_plant
 
 CTMS = config_path('ctms_pm_motor.yaml')
 START = 1_700_000_000_000_000_000

@@ -39,9 +39,9 @@ import pytest
 import yaml
 
 from conftest import ROOT
-from dcmotor_observer import bag as bagmod, cdr
-from dcmotor_observer.bag import (BagReader, BagWriter, FLOAT64, JOINT_STATE, joint_state,
-                                  SENSOR_QOS_PROFILE)
+from dcmotor_observer.io import bag as bagmod, cdr
+from dcmotor_observer.io.bag import BagReader, BagWriter, FLOAT64, JOINT_STATE, joint_state, \
+    SENSOR_QOS_PROFILE
 
 DATA = os.path.join(ROOT, 'test', 'data')
 REAL = os.path.join(DATA, 'ros2_record')

@@ -134,13 +134,13 @@ def test_the_entry_points_are_the_verbs_a_user_runs():
     verb (or node) of that name; importing entry loads no numpy."""
     import re
     import subprocess
-    import dcmotor_observer.cli as cli
+    import dcmotor_observer.commands.cli as cli
     import dcmotor_observer.entry as entry
     text = open(f'{ROOT}/setup.py', encoding='utf-8').read()
     scripts = dict(re.findall(r"'(\w+) = dcmotor_observer\.entry:(\w+)'", text))
     assert set(scripts) == {'tune', 'analyze', 'simulate', 'replay', 'record', 'identify',
                             'observer', 'simulator', 'player', 'demo'}
-    assert 'dcmotor_observer.cli:' not in text and 'nodes.' not in text
+    assert 'dcmotor_observer.commands.cli:' not in text and 'nodes.' not in text
     for name, func in scripts.items():
         assert name == func and entry.ENTRIES[name] is getattr(entry, func)
         if name in ('observer', 'simulator', 'player', 'demo'):
@@ -154,7 +154,7 @@ def test_the_entry_points_are_the_verbs_a_user_runs():
     assert out == ['False', '1'], out
     # and importing the package, the nodes included, changes neither signals nor env
     probe = ('import os, signal; h = signal.getsignal(signal.SIGINT); '
-             'import dcmotor_observer.nodes.observer_node, dcmotor_observer.nodes.demo; '
+             'import dcmotor_observer.nodes.observer_node, dcmotor_observer.tools.demo; '
              'print(signal.getsignal(signal.SIGINT) is h, "OPENBLAS_NUM_THREADS" in os.environ,'
              ' "ROS_AUTOMATIC_DISCOVERY_RANGE" in os.environ)')
     env = {k: v for k, v in os.environ.items()
@@ -175,7 +175,7 @@ def test_tune_write_stores_gains_that_load_without_tuning(tmp_path):
     """tune --write: the file carries the tuned gains, their metric and fingerprint; it
     loads with those very gains and no tuning; a changed motor value tunes again, saying
     which section changed."""
-    from dcmotor_observer.config import build, load_config, runs_tuner
+    from dcmotor_observer.params.config import build, load_config, runs_tuner
     out = tmp_path / 'servo_tuned.yaml'
     p = _run('tune', 'config/small_servo.yaml', '--write', str(out))
     assert 'written' in p.stdout
@@ -230,7 +230,7 @@ def test_every_output_is_checked_before_the_work_starts(tmp_path):
 
 
 def test_fleet_outputs_never_collide():
-    from dcmotor_observer.fleet import out_names
+    from dcmotor_observer.commands.fleet import out_names
     bags = ['a/run', 'b/run', 'c/run_2', 'd/run.mcap', 'e/run_3', 'f/other']
     names = out_names(bags)
     assert len(set(names)) == len(bags), names

@@ -22,9 +22,9 @@ from hypothesis import given, settings, strategies as st
 import pytest
 
 from conftest import CONFIG, config_path, ROOT
-from dcmotor_observer import paramfile
-from dcmotor_observer.config import build, load_config, load_joints, manual_gains_of
-from dcmotor_observer.schema import ALIASES, markdown_table, NODES, PARAMETER_OF, SCHEMA
+from dcmotor_observer.params import paramfile
+from dcmotor_observer.params.config import build, load_config, load_joints, manual_gains_of
+from dcmotor_observer.params.schema import ALIASES, markdown_table, NODES, PARAMETER_OF, SCHEMA
 
 
 @pytest.mark.parametrize('path', sorted(glob.glob(os.path.join(CONFIG, '*.yaml'))))

@@ -22,9 +22,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from dcmotor_observer.contraction import (balancing_weights, certify, gershgorin_bound,
-                                          log_norm, lyapunov_metric, peak_factor,
-                                          proposition2, spectral_abscissa, transformed)
+from dcmotor_observer.model.contraction import balancing_weights, certify, gershgorin_bound, \
+    log_norm, lyapunov_metric, peak_factor, proposition2, spectral_abscissa, transformed
 
 # The paper's motivating matrix (6)
 M6 = np.array([[-1.0, 20, 0, 0], [0, -2, 20, 0], [0, 0, -3, 20], [0, 0, 0, -4]])
@@ -208,7 +207,7 @@ def test_a_stiff_contraction_is_certified_at_its_slow_rate():
 
 def test_disturbance_bound_is_the_steady_error_and_bounds_every_input():
     """e' = M e + b d: steady |c^T M^-1 b|; certified ||c T^-1|| ||T b|| / rate bounds it."""
-    from dcmotor_observer.contraction import disturbance_bound
+    from dcmotor_observer.model.contraction import disturbance_bound
     from scipy.integrate import solve_ivp
     M = np.array([[-1000.0, 1.0], [-1.0, -10.0]])
     b, c = np.array([0.0, 1.0]), np.array([0.0, 1.0])

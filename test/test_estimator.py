@@ -22,11 +22,12 @@ import numpy as np
 import pytest
 
 from conftest import config_path
-from dcmotor_observer.config import load_config
-from dcmotor_observer.design import ObserverDesign
-from dcmotor_observer.estimator import Estimator, Limits, missing_samples, MonitorSettings
-from dcmotor_observer.motors import make_observer_model, MotorParameters
-from dcmotor_observer.stream import SampleAssembler, SampleStream
+from dcmotor_observer.estimation.estimator import Estimator, Limits, missing_samples, \
+    MonitorSettings
+from dcmotor_observer.estimation.stream import SampleAssembler
+from dcmotor_observer.model.design import ObserverDesign
+from dcmotor_observer.model.motors import make_observer_model, MotorParameters
+from dcmotor_observer.params.config import load_config
 
 CTMS = MotorParameters('armature', Rt=1.0, Lt=0.5, J=0.01, Bv=0.1, K=0.01)
 SERIES = MotorParameters('series', Rt=7.2, Lt=0.917, J=7.046e-4, Bv=0.004, Laf=0.1236)
@@ -179,7 +180,7 @@ def test_samples_lost_before_the_node_are_counted_from_the_stamps():
 
 def test_a_message_skipped_by_the_stream_is_not_a_missing_sample():
     cfg = load_config(config_path('ctms_current_fed.yaml'))
-    stream = SampleStream(cfg)
+    stream = cfg.stream()
     for k in range(1, 8):
         name = 'other_joint' if k in (3, 4) else 'motor_joint'  # skipped, not lost
         stream.joint_state(k * 1_000_000, [name], [0.0], [], k * 1_000_000)
@@ -303,7 +304,7 @@ def _monitor(sigma=(1e-3,), ratio=3.0, **kw):
 def test_property_the_monitor_gives_the_same_cut_anywhere(n, chunks, level, data):
     """Residuals of random size, one sample at a time or cut into random blocks: the same
     episodes, times, ratios."""
-    from dcmotor_observer.estimator import ResidualMonitor
+    from dcmotor_observer.estimation.estimator import ResidualMonitor
     rng = np.random.default_rng(data.draw(st.integers(0, 2 ** 31)))
     t = np.arange(n) * 1e-3
     r = rng.normal(0, 1e-3, size=n) * (1 + level * (np.sin(t * 40) > 0.3))
@@ -327,7 +328,7 @@ def test_property_the_monitor_gives_the_same_cut_anywhere(n, chunks, level, data
 def test_a_monitor_window_below_a_sample_period_still_judges_every_sample():
     """window << sample period: each average is the last sample alone (a = 1), one way
     or the other, never a math domain error."""
-    from dcmotor_observer.estimator import ResidualMonitor
+    from dcmotor_observer.estimation.estimator import ResidualMonitor
     s = MonitorSettings(residual_std=(1e-3,), output_names=('position',), window=1e-300,
                         ratio=3.0, min_duration=0.002, sample_period=1e-3, settle=0.0,
                         consistency_window=1e-300)
@@ -351,10 +352,10 @@ def test_the_monitor_is_quiet_on_a_nominal_run_and_warns_on_unmodelled_friction(
     """The servo without friction (within the noise model): no episode. With Coulomb
     friction the observer does not know: whenever the error is over 10 x the
     noise-predicted one, the monitor must have found an inconsistency."""
-    from dcmotor_observer.config import build
-    from dcmotor_observer.motors import make_plant
-    from dcmotor_observer.profiles import Profile
-    from dcmotor_observer.simulation import run_plant
+    from dcmotor_observer.model.motors import make_plant
+    from dcmotor_observer.params.config import build
+    from dcmotor_observer.sim.profiles import Profile
+    from dcmotor_observer.sim.simulation import run_plant
     cfg = load_config(config_path('small_servo.yaml'))
     values = dict(cfg.values, **observer)
     if observer.get('observer.estimate_load') is False:
@@ -388,8 +389,8 @@ def test_a_noise_model_too_optimistic_is_said_with_how_far_in_replay(tmp_path):
     summary says the prediction is too low, by a factor within 1.5 x of the measured
     one, and what to do. With the torque as declared: no word."""
     import re
-    from dcmotor_observer.record import record
-    from dcmotor_observer.replay import replay
+    from dcmotor_observer.commands.record import record
+    from dcmotor_observer.commands.replay import replay
     text = open(config_path('small_servo.yaml'), encoding='utf-8').read()
     cfg = load_config(config_path('small_servo.yaml'))
     for k in (1.0, 5.0):

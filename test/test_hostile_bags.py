@@ -31,8 +31,8 @@ import pytest
 import yaml
 
 from conftest import config_path, ROOT
-from dcmotor_observer.bag import BagReader, BagWriter
-from dcmotor_observer.cdr import float64_message, float64_value, JointStateReader, \
+from dcmotor_observer.io.bag import BagReader, BagWriter
+from dcmotor_observer.io.cdr import float64_message, float64_value, JointStateReader, \
     JointStateWriter
 
 SECONDS = 6.0
@@ -78,7 +78,7 @@ def _damage(src: str, dst: str, case: str) -> None:
 
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory):
-    from dcmotor_observer.record import record
+    from dcmotor_observer.commands.record import record
     root = tmp_path_factory.mktemp('hostile')
     clean = str(root / 'clean')
     record(config_path('small_servo.yaml'), SECONDS, clean)
@@ -133,7 +133,7 @@ def test_every_verb_on_a_hostile_recording_succeeds_sanely_or_says_why(bags, cas
 def test_a_block_without_a_usable_sample_is_passed_over(bags, tmp_path, monkeypatch):
     """The first half of the run has NaN positions: whole blocks of the replay have no
     usable sample; the rest is estimated and the summary warns of the share skipped."""
-    from dcmotor_observer import replay as replay_module
+    from dcmotor_observer.commands import replay as replay_module
     monkeypatch.setattr(replay_module, 'BLOCK', 500)
     reader, first = JointStateReader(), []
     half = str(tmp_path / 'half')

@@ -21,10 +21,10 @@ import numpy as np
 import pytest
 
 from conftest import config_path
-from dcmotor_observer.config import build, load_config
-from dcmotor_observer.identify import encoder_quantum, IdentificationError, identify, \
+from dcmotor_observer.identify.fit import encoder_quantum, IdentificationError, identify, \
     median_gate
-from dcmotor_observer.simulation import run_plant
+from dcmotor_observer.params.config import build, load_config
+from dcmotor_observer.sim.simulation import run_plant
 
 
 def _samples(name, seconds, seed=3, **changes):
@@ -195,7 +195,7 @@ def test_a_reversed_dead_or_jittering_current_is_refused_with_the_reason():
 def test_a_long_recording_is_fitted_on_its_most_excited_stretch(monkeypatch):
     """identify's time grows with the samples it fits: of a recording longer than
     MAX_FIT_SECONDS, the stretch where the current varies most, and a warning says which."""
-    import dcmotor_observer.identify as ident
+    import dcmotor_observer.identify.fit as ident
     monkeypatch.setattr(ident, 'MAX_FIT_SECONDS', 6.0)
     s, m = _samples('small_servo.yaml', 12.0, simulator__load__amplitude=0.0)
     quiet = s['t'] < 4.0  # the first third: a current that does not vary

@@ -20,9 +20,9 @@ import os
 import pytest
 
 from conftest import ROOT
-from dcmotor_observer import paramfile
-from dcmotor_observer.config import build_joints, load_config, load_joints
-from dcmotor_observer.joints import check_joint_names, joint_values
+from dcmotor_observer.params import paramfile
+from dcmotor_observer.params.config import build_joints, load_config, load_joints
+from dcmotor_observer.params.joints import check_joint_names, joint_values
 
 TWO = '''
 /**:

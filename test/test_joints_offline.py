@@ -24,9 +24,9 @@ import pytest
 from rosbags.highlevel import AnyReader
 
 from conftest import ROOT
-from dcmotor_observer import cli
-from dcmotor_observer.config import load_joints
-from dcmotor_observer.record import record
+from dcmotor_observer.commands import cli
+from dcmotor_observer.commands.record import record
+from dcmotor_observer.params.config import load_joints
 
 DIFF = os.path.join(ROOT, 'config', 'diff_drive.yaml')
 JOINTS = ('left_wheel_joint', 'right_wheel_joint')

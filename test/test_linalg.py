@@ -21,7 +21,7 @@ import pytest
 import scipy.linalg as sl
 from scipy.signal import lfilter
 
-from dcmotor_observer import linalg
+from dcmotor_observer.model import linalg
 
 
 @settings(max_examples=60, deadline=None)

@@ -17,10 +17,10 @@
 import numpy as np
 import pytest
 
-from dcmotor_observer.contraction import certify, log_norm, symmetric_part
-from dcmotor_observer.design import ObserverDesign
-from dcmotor_observer.motors import (field_closed_form, make_observer_model, make_plant,
-                                     MotorParameters)
+from dcmotor_observer.model.contraction import certify, log_norm, symmetric_part
+from dcmotor_observer.model.design import ObserverDesign
+from dcmotor_observer.model.motors import field_closed_form, make_observer_model, make_plant, \
+    MotorParameters
 
 CTMS = MotorParameters('armature', Rt=1.0, Lt=0.5, J=0.01, Bv=0.1, K=0.01)
 SERIES = MotorParameters('series', Rt=7.2, Lt=0.917, J=7.046e-4, Bv=0.004, Laf=0.1236)

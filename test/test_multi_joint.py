@@ -171,7 +171,7 @@ def test_three_joints_in_two_processes_each_estimated_rejected_and_reset_on_its_
 
 
 def _node(ros, **extra):
-    from dcmotor_observer.paramfile import load_text
+    from dcmotor_observer.params.paramfile import load_text
     vals = load_text(THREE)
     vals.update(extra)
     node = ObserverNode(parameter_overrides=[Parameter(k, value=v) for k, v in vals.items()])

@@ -22,10 +22,10 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from dcmotor_observer.contraction import log_norm
-from dcmotor_observer.design import ObserverDesign
-from dcmotor_observer.motors import make_observer_model, make_plant, MotorParameters
-from dcmotor_observer.observer import foh_matrices, Observer
+from dcmotor_observer.model.contraction import log_norm
+from dcmotor_observer.model.design import ObserverDesign
+from dcmotor_observer.model.motors import make_observer_model, make_plant, MotorParameters
+from dcmotor_observer.model.observer import foh_matrices, Observer
 
 CTMS = MotorParameters('armature', Rt=1.0, Lt=0.5, J=0.01, Bv=0.1, K=0.01)
 SERIES = MotorParameters('series', Rt=7.2, Lt=0.917, J=7.046e-4, Bv=0.004, Laf=0.1236)
@@ -184,7 +184,7 @@ def test_times_must_increase():
 @given(st.integers(1, 200_000_000), st.sampled_from(['paper', 'stiff']))
 def test_property_grid_discretisation_equals_expm_at_any_dt(dt_ns, case):
     """Jittered live dts: R(k grid) exp(H d) by its Taylor series equals the exact expm."""
-    from dcmotor_observer.observer import _Discretisation, foh_rows
+    from dcmotor_observer.model.observer import _Discretisation, foh_rows
     m = make_observer_model(CTMS)
     gains = m.paper_gains if case == 'paper' else (4e5, 3e5)  # |H| large: the exact fallback
     obs = ObserverDesign(m, gains=gains).make_observer()

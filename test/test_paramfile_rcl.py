@@ -16,7 +16,7 @@
 
 For each spelling, a file ``p: <spelling>`` is given to rcl (``rclpy.init`` with
 ``--params-file``, a node that declares what the file holds) and to
-:func:`dcmotor_observer.paramfile.load_text`; the type and value must agree, or both
+:func:`dcmotor_observer.params.paramfile.load_text`; the type and value must agree, or both
 refuse the file. The exceptions are lists nested in lists, which rcl's parser reads in
 ways of its own (``[[1, 2]]`` as [1, 2], ``[1, [2]]`` as [2]): refused here, with the
 reason, rather than copied.
@@ -26,7 +26,7 @@ import math
 
 import pytest
 
-from dcmotor_observer import paramfile
+from dcmotor_observer.params import paramfile
 
 rclpy = pytest.importorskip('rclpy')
 

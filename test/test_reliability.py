@@ -35,10 +35,10 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
 from conftest import config_path, ROOT
-from dcmotor_observer import paramfile
 from dcmotor_observer.nodes.conversions import SENSOR_QOS, stamp_ns
 from dcmotor_observer.nodes.observer_node import ObserverNode
 from dcmotor_observer.nodes.simulator_node import SimulatorNode
+from dcmotor_observer.params import paramfile
 from ros_helpers import Busy, call, NodeProcess, overrides, spin_until, wait_for_service
 
 pytestmark = pytest.mark.ros
@@ -122,8 +122,8 @@ def test_every_listed_parameter_has_a_value_and_a_dump_loads_back(ros, tmp_path)
 def test_the_simulator_applies_motor_changes_at_runtime_and_refuses_read_only_ones(ros):
     """A rotor 100 x heavier accelerates 100 x more slowly: true_state shows the change
     (against the same simulation in the core without it)."""
-    from dcmotor_observer.config import build
-    from dcmotor_observer.simulation import PlantSimulator
+    from dcmotor_observer.params.config import build
+    from dcmotor_observer.sim.simulation import PlantSimulator
     changes = dict(simulator__voltage__profile='constant', simulator__voltage__offset=12.0,
                    simulator__initial_velocity=0.0, simulator__wait_for_subscriber=False,
                    simulator__wait_for_truth_subscriber=True)
@@ -189,7 +189,7 @@ def test_only_the_estimates_a_model_has_are_advertised(ros):
 
 
 def test_the_player_exits_0_once_the_bag_is_played(ros, tmp_path):
-    from dcmotor_observer.record import record
+    from dcmotor_observer.commands.record import record
     bag = str(tmp_path / 'bag')
     record(CTMS, 0.3, bag)
     p = NodeProcess('player_node', '-p', f'player.bag:={bag}',
@@ -202,7 +202,7 @@ def test_the_player_exits_0_once_the_bag_is_played(ros, tmp_path):
 
 
 def test_a_player_waiting_for_a_subscriber_says_so(ros, tmp_path):
-    from dcmotor_observer.record import record
+    from dcmotor_observer.commands.record import record
     bag = str(tmp_path / 'bag')
     record(CTMS, 0.2, bag)
     p = NodeProcess('player_node', '-p', f'player.bag:={bag}')
@@ -234,9 +234,9 @@ def test_replay_without_a_config_says_which_it_used_and_warns_when_it_does_not_f
         tmp_path):
     """A CTMS bag without a stored parameter file, replayed with the series motor's file:
     the summary names the file and the monitor says the model does not fit."""
-    from dcmotor_observer.bag import BagReader, BagWriter
-    from dcmotor_observer.record import record
-    from dcmotor_observer.replay import replay
+    from dcmotor_observer.commands.record import record
+    from dcmotor_observer.commands.replay import replay
+    from dcmotor_observer.io.bag import BagReader, BagWriter
     bag = str(tmp_path / 'ctms')
     record(CTMS, 2.0, bag)
     bare = str(tmp_path / 'bare')  # the same messages, no parameter file stored
@@ -254,10 +254,10 @@ def test_replay_without_a_config_says_which_it_used_and_warns_when_it_does_not_f
 def test_a_replay_that_skipped_or_missed_many_samples_warns(tmp_path):
     """Half the joint_states stamped back (skipped as backwards_stamp) and one in ten of the
     rest lost: the summary counts both and warns; the clean bag warns of neither."""
-    from dcmotor_observer.bag import BagReader, BagWriter
-    from dcmotor_observer.cdr import JointStateReader, JointStateWriter
-    from dcmotor_observer.record import record
-    from dcmotor_observer.replay import replay
+    from dcmotor_observer.commands.record import record
+    from dcmotor_observer.commands.replay import replay
+    from dcmotor_observer.io.bag import BagReader, BagWriter
+    from dcmotor_observer.io.cdr import JointStateReader, JointStateWriter
     bag = str(tmp_path / 'servo')
     record(config_path('small_servo.yaml'), 2.0, bag)
     clean = replay(bag, str(tmp_path / 'o1'), plots=False, progress=False)

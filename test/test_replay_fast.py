@@ -31,9 +31,9 @@ import numpy as np
 import pytest
 
 from conftest import config_path, ROOT
-from dcmotor_observer.bag import BagReader, BagWriter, ColumnBlock, joint_state, TopicColumns
-from dcmotor_observer.config import build, load_config
-from dcmotor_observer.stream import JOINT_TOPIC, SampleStream
+from dcmotor_observer.estimation.stream import JOINT_TOPIC
+from dcmotor_observer.io.bag import BagReader, BagWriter, ColumnBlock, joint_state, TopicColumns
+from dcmotor_observer.params.config import build, load_config
 
 FLOAT = 'std_msgs/msg/Float64'
 JOINT = 'sensor_msgs/msg/JointState'
@@ -62,7 +62,7 @@ def _config(setup, stale, scale):
 
 
 def _stream(setup, stale, scale):
-    return SampleStream(_config(setup, stale, scale))
+    return _config(setup, stale, scale).stream()
 
 
 def _topic_map(stream):
@@ -290,7 +290,7 @@ def stable_systems(draw):
 def test_property_steady_period_recurrence_equals_the_loop(system):
     """Modal filters (lfilter per mode, complex modes too) or matrix powers, to 1e-9."""
     from scipy.linalg import expm
-    from dcmotor_observer.observer import lti_plan, recurrence
+    from dcmotor_observer.model.observer import lti_plan, recurrence
     M, dt, h, x0, kind = system
     Phi = expm(M * dt)
     assume(np.all(np.isfinite(Phi)))
@@ -308,7 +308,7 @@ def test_property_steady_period_recurrence_equals_the_loop(system):
 
 def test_near_defective_phi_falls_back_and_unstable_phi_loops():
     from scipy.linalg import expm
-    from dcmotor_observer.observer import lti_plan
+    from dcmotor_observer.model.observer import lti_plan
     J = np.array([[-5.0, 1.0, 0.0], [0.0, -5.0, 1.0], [0.0, 0.0, -5.0 + 1e-9]])
     assert lti_plan(expm(J * 1e-3))[0] == 'powers'
     assert lti_plan(expm(np.diag([-1.0, -2.0]) * 1e-3))[0] == 'modal'
@@ -322,8 +322,8 @@ def test_near_defective_phi_falls_back_and_unstable_phi_loops():
                                   'series_chiasson_mehta.yaml', 'ctms_current_fed.yaml'])
 def test_observer_run_equals_its_loop_on_the_shipped_designs(name, monkeypatch):
     """Steady 1 kHz stamps with jittered stretches and a second rate: as the loop, 1e-9."""
-    from dcmotor_observer import observer as obs_mod
-    from dcmotor_observer.simulation import run_plant
+    from dcmotor_observer.model import observer as obs_mod
+    from dcmotor_observer.sim.simulation import run_plant
     cfg = load_config(config_path(name))
     run = run_plant(cfg.scenario(), 3.0, 1e-3)
     d = cfg.design
@@ -362,12 +362,12 @@ special = [0.0, -0.0, np.nan, -np.nan, np.inf, -np.inf, 1e-4, 9.99999999995e-5,
                               lambda b: float(np.array([b], dtype=np.uint64).view(float)[0]))),
                 min_size=1, max_size=80))
 def test_property_format_g10_is_printf_byte_for_byte(values):
-    from dcmotor_observer.replay import format_g10
+    from dcmotor_observer.commands.replay import format_g10
     assert _text(format_g10(np.array(values))) == ['%.10g' % v for v in values]
 
 
 def test_format_g10_on_the_replays_columns_and_every_power_of_ten():
-    from dcmotor_observer.replay import format_g10
+    from dcmotor_observer.commands.replay import format_g10
     rng = np.random.default_rng(5)
     x = np.concatenate([np.arange(20001) * 1e-3, rng.normal(size=20000),
                         rng.normal(size=20000) * 10.0 ** rng.integers(-30, 30, 20000),
@@ -381,7 +381,7 @@ def test_format_g10_on_the_replays_columns_and_every_power_of_ten():
 @given(st.lists(st.integers(-2 ** 63, 2 ** 63 - 1), min_size=1, max_size=50),
        st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=5, max_size=5))
 def test_property_csv_rows_equal_the_per_row_format(stamps, row):
-    from dcmotor_observer.replay import csv_rows, format_int
+    from dcmotor_observer.commands.replay import csv_rows, format_int
     assert _text(format_int(np.array(stamps, dtype=np.int64))) == [str(v) for v in stamps]
     cols = [np.full(len(stamps), v) for v in row]
     want = ''.join('%d,%.10g,%.10g,%.10g,%.10g,%.10g\n' % ((s,) + tuple(row)) for s in stamps)
@@ -404,7 +404,7 @@ def _messages_of(bag):
 
 def _replay_both(bag, tmp_path, config=None, block=None, read=None, monkeypatch=None):
     """Replay by both methods; assert equal outputs; return the fast summary."""
-    from dcmotor_observer import replay as rp
+    from dcmotor_observer.commands import replay as rp
     if block:
         monkeypatch.setattr(rp, 'BLOCK', block)
     if read:
@@ -427,7 +427,7 @@ def _replay_both(bag, tmp_path, config=None, block=None, read=None, monkeypatch=
 
 @pytest.fixture(scope='module')
 def ctms_bag(tmp_path_factory):
-    from dcmotor_observer.record import record
+    from dcmotor_observer.commands.record import record
     out = str(tmp_path_factory.mktemp('fast') / 'ctms')
     record(config_path('ctms_pm_motor.yaml'), 2.0, out, start_ns=START)
     return out
@@ -455,7 +455,7 @@ def test_replay_equals_the_per_message_replay_on_a_recording(ctms_bag, tmp_path,
 def test_replay_equals_the_per_message_replay_for_each_trigger(tmp_path, monkeypatch, config,
                                                                changes):
     """The effort as the current; the sensorless field motor triggered by its current."""
-    from dcmotor_observer.record import record
+    from dcmotor_observer.commands.record import record
     text = open(config_path(config)).read()
     if changes:
         assert changes[0] in text or 'current_source' not in text
@@ -537,7 +537,7 @@ def test_the_benchmarks_bag_is_the_recorders(tmp_path):
         import replay_speed
     finally:
         sys.path.pop(0)
-    from dcmotor_observer.record import record
+    from dcmotor_observer.commands.record import record
     for name in ('ctms_pm_motor.yaml', 'small_servo.yaml'):
         a, b = tmp_path / f'rec_{name}', tmp_path / f'cols_{name}'
         record(config_path(name), 0.3, str(a), start_ns=replay_speed.START)
@@ -579,7 +579,7 @@ def test_a_fleet_of_three_bags_one_broken_with_two_jobs(ctms_bag, tmp_path):
     assert '2 of 3 bags replayed, 1 failed:' in r.stdout
     assert json.loads((out / 'broken' / 'summary.json').read_text())['status'] == 'failed'
     alone = tmp_path / 'alone'
-    from dcmotor_observer.replay import replay
+    from dcmotor_observer.commands.replay import replay
     s = replay(ctms_bag, str(alone), plots=False, progress=False)
     for name in ('run_a', 'run_b'):
         got = json.loads((out / name / 'summary.json').read_text())
@@ -622,7 +622,7 @@ def test_several_bag_arguments_and_bad_input(ctms_bag, tmp_path):
 def test_step_one_at_a_steady_rate_equals_run_and_hands_over_to_it(name):
     """The fused steady step (g = 0: one product with [x, z_(k-1), z_k]) equals run() to
     rounding, also when run() continues after it and when a jittered step follows."""
-    from dcmotor_observer.simulation import run_plant
+    from dcmotor_observer.sim.simulation import run_plant
     cfg = load_config(config_path(name))
     d = cfg.design
     run = run_plant(cfg.scenario(), 0.6, 1e-3)
@@ -644,7 +644,7 @@ def test_step_one_at_a_steady_rate_equals_run_and_hands_over_to_it(name):
 
 def test_a_run_that_overflows_is_stepped_as_the_loop_steps_it():
     from scipy.linalg import expm
-    from dcmotor_observer.observer import recurrence
+    from dcmotor_observer.model.observer import recurrence
     Phi = expm(np.array([[-1.0, 5.0], [0.0, -3.0]]) * 1e-3)
     h = np.ones((200, 2))
     h[120] = [1e308, -1e308]

@@ -93,8 +93,8 @@ def _replica_truth(cfg_path: str, rate: float, n: int) -> np.ndarray:
     The node steps PlantSimulator.step at k / rate; the same calls here give the
     same numbers, so a test does not depend on receiving every true_state message.
     """
-    from dcmotor_observer.config import load_config
-    from dcmotor_observer.simulation import PlantSimulator
+    from dcmotor_observer.params.config import load_config
+    from dcmotor_observer.sim.simulation import PlantSimulator
     cfg = load_config(cfg_path)
     sc = cfg.scenario()
     sim = PlantSimulator(sc.plant, sc.x0, sc.inputs, sc.load, drive=sc.drive)
@@ -546,9 +546,9 @@ def test_bad_messages_are_skipped_diagnosed_and_survived(ros):
 
 
 def test_offline_replay_equals_the_live_node_fed_by_the_player(ros, tmp_path):
+    from dcmotor_observer.commands.record import record
+    from dcmotor_observer.commands.replay import replay
     from dcmotor_observer.nodes.player_node import PlayerNode
-    from dcmotor_observer.record import record
-    from dcmotor_observer.replay import replay
     cfg = os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml')
     bag = str(tmp_path / 'bag')
     record(cfg, 1.0, bag, start_ns=1_700_000_000_000_000_000)
@@ -577,8 +577,8 @@ def test_offline_replay_equals_the_live_node_fed_by_the_player(ros, tmp_path):
 
 
 def test_a_looping_player_resets_the_observer(ros, tmp_path):
+    from dcmotor_observer.commands.record import record
     from dcmotor_observer.nodes.player_node import PlayerNode
-    from dcmotor_observer.record import record
     bag = str(tmp_path / 'bag')
     record(os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml'), 0.3, bag)
     obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml',

@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 
 from conftest import config_path
-from dcmotor_observer.config import build, load_config
-from dcmotor_observer.motors import make_plant
-from dcmotor_observer.profiles import Profile
-from dcmotor_observer.simulation import Drive, PlantSimulator, run_plant, Scenario, \
+from dcmotor_observer.model.motors import make_plant
+from dcmotor_observer.params.config import build, load_config
+from dcmotor_observer.sim.profiles import Profile
+from dcmotor_observer.sim.simulation import Drive, PlantSimulator, run_plant, Scenario, \
     SensorModel, simulate
 
 CONFIGS = ['ctms_pm_motor.yaml', 'series_chiasson_mehta.yaml', 'field_modelica.yaml',
@@ -68,7 +68,7 @@ def test_load_estimation_removes_the_velocity_bias_of_an_unknown_load():
     cfg = load_config(config_path('ctms_current_fed.yaml'))
     load = Profile('step', 0.0, 0.005, 1.0, 0.5)  # 5 mN*m from t = 0.5 s
     plain = _run(cfg, 2.0, load=load)
-    from dcmotor_observer.tuning import max_rate_tune
+    from dcmotor_observer.model.tuning import max_rate_tune
     d = max_rate_tune(replace(cfg.design, norm='lyapunov', estimate_load=True), dt=1e-3)
     est = _run(cfg, 2.0, load=load, design=d)
     late = plain.estimate.t > 1.5

@@ -23,7 +23,7 @@ import pytest
 
 from conftest import CONFIG
 from dcmotor_observer.paths import config_file
-from dcmotor_observer.profiles import Profile
+from dcmotor_observer.sim.profiles import Profile
 
 NS = 1_000_000_000
 
@@ -81,7 +81,7 @@ def test_single_joint_states_read_and_write_as_rclpy_serializes(names, frame, da
     """The live node's CDR codec: rclpy's bytes in (garbage padding and all), rclpy's out."""
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
-    from dcmotor_observer.cdr import JointStateReader, JointStateWriter
+    from dcmotor_observer.io.cdr import JointStateReader, JointStateWriter
     n = len(names)
     arrays = [data.draw(st.sampled_from([[], st.lists(st.floats(), min_size=n, max_size=n)]))
               for _ in range(3)]
@@ -109,7 +109,7 @@ def test_the_reader_relearns_another_layout_and_declines_big_endian():
     from rclpy.serialization import deserialize_message, serialize_message
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64
-    from dcmotor_observer.cdr import float64_message, float64_value, JointStateReader
+    from dcmotor_observer.io.cdr import float64_message, float64_value, JointStateReader
     from ros_helpers import big_endian_joint_state
     reader = JointStateReader()
     a = JointState(name=['a'], position=[1.0])
@@ -130,7 +130,7 @@ def test_the_reader_relearns_another_layout_and_declines_big_endian():
 def test_diagnostic_values_are_strings_with_six_digits():
     from dcmotor_observer.nodes.conversions import certificate_values, kv
     assert kv('a', 1.0 / 3).value == '0.333333' and kv('b', math.inf).value == 'inf'
-    from dcmotor_observer.config import load_config
+    from dcmotor_observer.params.config import load_config
     keys = {v.key for v in certificate_values(
         load_config(os.path.join(CONFIG, 'ctms_pm_motor.yaml')).design.certificate())}
     assert {'certificate.contracting', 'certificate.rate [1/s]',
@@ -140,7 +140,7 @@ def test_diagnostic_values_are_strings_with_six_digits():
 def test_descriptors_carry_the_rule_the_unit_and_whether_runtime():
     from rcl_interfaces.msg import ParameterType
     from dcmotor_observer.nodes.params import descriptor
-    from dcmotor_observer.schema import SCHEMA
+    from dcmotor_observer.params.schema import SCHEMA
     d = descriptor(SCHEMA['motor.inertia'], runtime=True)
     assert d.type == ParameterType.PARAMETER_DOUBLE and '[kg*m^2]' in d.description
     assert 'must be > 0' in d.additional_constraints and not d.read_only
@@ -155,7 +155,7 @@ def test_a_node_reads_its_parameters_and_names_unknown_ones(ros):
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from dcmotor_observer.nodes import params
-    from dcmotor_observer.schema import NODES
+    from dcmotor_observer.params.schema import NODES
     node = Node('pnode', parameter_overrides=[
         Parameter('motor.inertia', value=0.5), Parameter('motor.inerta', value=1.0),
         Parameter('simulator.encoder_counts_per_rev', value=1000),

@@ -18,15 +18,15 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 
 from conftest import config_path
-from dcmotor_observer.config import build, load_config
-from dcmotor_observer.stream import input_topics, SampleStream, TimeBase
+from dcmotor_observer.estimation.stream import input_topics, TimeBase
+from dcmotor_observer.params.config import build, load_config
 
 
 def _stream(name='ctms_pm_motor.yaml', **changes):
     cfg = load_config(config_path(name))
     if changes:
         cfg = build(dict(cfg.values, **{k.replace('__', '.'): v for k, v in changes.items()}))
-    return SampleStream(cfg)
+    return cfg.stream()
 
 
 def test_timebase_keeps_nanoseconds_at_epoch_times():
@@ -77,7 +77,7 @@ def test_reconfigure_applies_new_limits_and_the_period_counters_count():
     assert period['accepted'] == 5 and s.take_period() == {}
     cfg = build(dict(load_config(config_path('ctms_pm_motor.yaml')).values,
                      **{'limits.max_abs_position': 0.5}))
-    s.reconfigure(cfg)
+    s.reconfigure(**cfg.estimation())
     s.scalar('armature_current', 0.1, 9)
     s.scalar('armature_voltage', 1.0, 9)
     assert s.process_one(s.joint_state(9 * 10 ** 6, ['motor_joint'], [1.0], [], 9)) is None

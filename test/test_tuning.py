@@ -22,12 +22,12 @@ import pytest
 from scipy.linalg import solve_discrete_are
 
 from conftest import config_path
-from dcmotor_observer.config import build, load_config
-from dcmotor_observer.motors import make_observer_model, MotorParameters
-from dcmotor_observer.noise import inputs_for, predict, process_discretised
-from dcmotor_observer.simulation import ModelNoise, SensorModel
-from dcmotor_observer.tuning import auto_tune, closed_form_gains, default_bandwidth, \
+from dcmotor_observer.model.motors import make_observer_model, MotorParameters
+from dcmotor_observer.model.noise import inputs_for, predict, process_discretised
+from dcmotor_observer.model.tuning import auto_tune, closed_form_gains, default_bandwidth, \
     max_rate_tune, paper_design
+from dcmotor_observer.params.config import build, load_config
+from dcmotor_observer.sim.simulation import ModelNoise, SensorModel
 
 CTMS = MotorParameters('armature', Rt=1.0, Lt=0.5, J=0.01, Bv=0.1, K=0.01)
 FIELD = MotorParameters('field', Rt=0.05, Lt=0.0015, Rw=100.0, Lw=1.0, Laf=0.6366, J=0.15,
@@ -152,7 +152,7 @@ def test_more_current_noise_means_the_observer_trusts_the_current_less():
 def test_the_gradient_of_the_prediction_is_exact(name):
     """noise.variance_gradient (reverse mode through the sampled prediction) against
     central differences of noise.predict, along random directions of G."""
-    from dcmotor_observer.noise import variance_gradient
+    from dcmotor_observer.model.noise import variance_gradient
     cfg = load_config(config_path(name))
     if name.startswith('series'):  # a noise model with process noise and a current noise
         cfg = build(dict(cfg.values, **{'model_noise.torque_rate': 1e-3,

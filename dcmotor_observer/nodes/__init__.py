@@ -16,5 +16,9 @@
 
 Importing this package has no side effect. The processes start in
 :mod:`dcmotor_observer.entry`, which bounds the BLAS threads before numpy loads and ends
-a process quietly on Ctrl-C while it is still starting.
+a process quietly on Ctrl-C while it is still starting. Layer 5: the nodes translate
+messages and parameters, and call the commands' and the core's functions.
 """
+
+__all__ = ['conversions', 'observer_node', 'params', 'player_node', 'runner',
+           'simulator_node']

@@ -22,7 +22,7 @@ from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ..errors import eigenvalues_text
-from ..stream import NS
+from ..estimation.stream import NS
 
 
 # Sensor-data QoS (best effort: matches reliable and best-effort publishers) with a deep

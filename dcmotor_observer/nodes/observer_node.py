@@ -15,7 +15,7 @@
 """The observer node: measured topics in, contraction-certified velocity estimates out.
 
 One joint (``io.joint_name``) or many (``io.joint_names``: each with its own motor,
-observer, limits and certificate, see :mod:`dcmotor_observer.joints`).
+observer, limits and certificate, see :mod:`dcmotor_observer.params.joints`).
 
 Subscribes (sensor-data QoS, all remappable):
   joint_states      sensor_msgs/JointState  position [rad] of each joint (the trigger);
@@ -41,8 +41,8 @@ Services:
   ~/reset           std_srvs/Trigger: re-initialise every joint from its latest measurement
   ~/<joint>/reset   std_srvs/Trigger: the same for one joint (many joints)
 
-Every sample goes through :class:`dcmotor_observer.stream.SampleStream` and the
-:class:`~dcmotor_observer.estimator.Estimator`, the same code the offline replay runs.
+Every sample goes through :class:`dcmotor_observer.estimation.stream.SampleStream` and the
+:class:`~dcmotor_observer.estimation.estimator.Estimator`, the same code the offline replay runs.
 The node only translates messages and parameters.
 
 A parameter change that needs the tuner (observer.tuning auto or max_rate without stored
@@ -74,12 +74,12 @@ from . import params
 from .conversions import certificate_values, kv, LEVEL_NAMES, SENSOR_QOS, stamp_ns, values_of
 from .params import StartupError
 from .runner import main_for, StopFlag
-from ..cdr import float64_message, float64_value, JointStateReader, JointStateWriter
-from ..config import build, Config, manual_gains_of, runs_tuner, tuned_parameters
-from ..joints import joint_values, split_name
-from ..report import disturbance_report, inconsistency, noise_report, optimism
-from ..schema import NODES, per_joint, SCHEMA
-from ..stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
+from ..estimation.report import disturbance_report, inconsistency, noise_report, optimism
+from ..estimation.stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS
+from ..io.cdr import float64_message, float64_value, JointStateReader, JointStateWriter
+from ..params.config import build, Config, manual_gains_of, runs_tuner, tuned_parameters
+from ..params.joints import joint_values, split_name
+from ..params.schema import NODES, per_joint, SCHEMA
 
 NODE = NODES['observer']
 TUNED = ('observer.tuned_gains', 'observer.tuned_metric', 'observer.tuned_fingerprint')
@@ -112,7 +112,7 @@ class Channel:
     def __init__(self, joint: str, cfg: Config, cert, prefix: str):
         """Set up the joint's stream; ``prefix``: its own topics' prefix ('' or 'joint/')."""
         self.joint, self.prefix = joint, prefix
-        self.stream = SampleStream(cfg)
+        self.stream = cfg.stream()
         self.cfg, self.cert, self.reports = cfg, cert, _report_fields(cfg, cert)
         self.rx_counts: Dict[str, int] = dict.fromkeys(self.stream.topics, 0)
         self.last_rx: Dict[str, float] = {}
@@ -122,7 +122,7 @@ class Channel:
     def configure(self, cfg: Config, cert) -> None:
         """Apply an accepted configuration from the next sample on, keeping the estimate."""
         self.cfg, self.cert, self.reports = cfg, cert, _report_fields(cfg, cert)
-        self.stream.reconfigure(cfg)
+        self.stream.reconfigure(**cfg.estimation())
 
     def topic(self, name: str) -> str:
         """Return the topic of one of the joint's inputs (joint_states is shared)."""

@@ -12,18 +12,18 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""ROS parameters <-> the core's schema (:data:`dcmotor_observer.schema.SCHEMA`).
+"""ROS parameters <-> the core's schema (:data:`dcmotor_observer.params.schema.SCHEMA`).
 
-Every parameter a node declares (:data:`dcmotor_observer.schema.NODES`) gets a
+Every parameter a node declares (:data:`dcmotor_observer.params.schema.NODES`) gets a
 ParameterDescriptor with its description, unit, valid range and whether the node takes
 it at runtime, so ``ros2 param describe`` explains it, and a value, so that ``ros2 param
 get`` and ``ros2 param dump`` show it: a list that is empty by default is declared with
 dynamic typing (ROS types an empty list as a byte array, so a double array could not be
 set over it otherwise, nor cleared back to ``[]``). The values read back form the same
-flat dict that :func:`dcmotor_observer.config.build` takes from a YAML file.
+flat dict that :func:`dcmotor_observer.params.config.build` takes from a YAML file.
 
 A many-joint node (``io.joint_names``) also declares, for each joint and each parameter a
-joint may set for itself (:func:`dcmotor_observer.schema.per_joint`), ``<joint>.<name>``
+joint may set for itself (:func:`dcmotor_observer.params.schema.per_joint`), ``<joint>.<name>``
 with the joint's value (its own, else the shared one): ``ros2 param get /observer
 left_wheel.motor.inertia`` shows what the joint runs with, and a runtime change goes to
 one joint. The shared values of those names are then the start-up defaults, read-only.
@@ -37,10 +37,10 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from ..config import build_joints, Config
-from ..joints import split_name
-from ..paramfile import check_value, is_ros_own, unknown_message
-from ..schema import ALIASES, NodeParams, ParamSpec, per_joint, SCHEMA, StringList
+from ..params.config import build_joints, Config
+from ..params.joints import split_name
+from ..params.paramfile import check_value, is_ros_own, unknown_message
+from ..params.schema import ALIASES, NodeParams, ParamSpec, per_joint, SCHEMA, StringList
 
 
 class StartupError(Exception):

@@ -33,8 +33,8 @@ from . import params
 from .conversions import SENSOR_QOS, to_stamp
 from .params import StartupError
 from .runner import main_for, StopFlag
-from ..bag import BagReader
-from ..schema import NODES
+from ..io.bag import BagReader
+from ..params.schema import NODES
 
 
 def message_class(msgtype: str):

@@ -15,7 +15,7 @@
 """The simulator node: motors, their drives and sensors played in real time (or faster).
 
 One joint (``io.joint_name``) or many (``io.joint_names``, each with its own motor,
-drive and sensors, see :mod:`dcmotor_observer.joints`). Publishes what the observer
+drive and sensors, see :mod:`dcmotor_observer.params.joints`). Publishes what the observer
 subscribes to, measured as a drive measures it (encoder quantisation, current noise and
 outliers from sensors.*):
   joint_states      sensor_msgs/JointState  position [rad] of every joint; with
@@ -55,11 +55,11 @@ from . import params
 from .conversions import SENSOR_QOS, to_stamp
 from .params import StartupError
 from .runner import main_for, StopFlag
-from ..config import build, Config
-from ..joints import joint_values, split_name
-from ..schema import NODES, per_joint
-from ..simulation import PlantSimulator
-from ..stream import NS
+from ..estimation.stream import NS
+from ..params.config import build, Config
+from ..params.joints import joint_values, split_name
+from ..params.schema import NODES, per_joint
+from ..sim.simulation import PlantSimulator
 
 NODE = NODES['simulator']
 

@@ -30,11 +30,11 @@ k's noise is seeded [simulator.seed, k]. The joints share one simulator.rate.
 import time
 from typing import Optional
 
-from . import paramfile
-from .bag import BagWriter, FLOAT64, JOINT_STATE, joint_state
-from .config import load_joints
-from .joints import is_multi
-from .simulation import run_plant
+from ..io.bag import BagWriter, FLOAT64, JOINT_STATE, joint_state
+from ..params import paramfile
+from ..params.config import load_joints
+from ..params.joints import is_multi
+from ..sim.simulation import run_plant
 
 CONFIG_KEY = 'dcmotor_observer.params_file'
 

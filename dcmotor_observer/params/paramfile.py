@@ -346,12 +346,12 @@ def unknown_message(name: str, joints: Sequence[str] = ()) -> str:
 def validate(params: Dict[str, Any], strict: bool = True) -> Tuple[Dict[str, Any], List[str]]:
     """Return (values, warnings): the defaults overlaid with the checked ``params``.
 
-    An old name (:data:`~dcmotor_observer.schema.ALIASES`) sets its new name unless the
+    An old name (:data:`~dcmotor_observer.params.schema.ALIASES`) sets its new name unless the
     new one is given too, with a warning. An unknown name is an error when ``strict``
     (the CLI), else a warning naming the closest known name (a node, whose parameter
     file may carry other nodes' parameters). With ``io.joint_names``, a name
     ``<joint>.<parameter>`` of a listed joint is checked as that parameter and kept under
-    its full name (:mod:`dcmotor_observer.joints`); a misplaced one is an error.
+    its full name (:mod:`dcmotor_observer.params.joints`); a misplaced one is an error.
     """
     values = {name: spec.default for name, spec in SCHEMA.items()}
     warnings: List[str] = []

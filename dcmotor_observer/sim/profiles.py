@@ -28,8 +28,9 @@ from typing import List
 
 import numpy as np
 
-from .errors import FieldError
-from .schema import PROFILE_KINDS
+from ..errors import FieldError
+
+PROFILE_KINDS = ('constant', 'step', 'square', 'sine', 'smooth_square')
 
 
 @dataclass(frozen=True)

@@ -56,10 +56,10 @@ from scipy.linalg import solve_discrete_are
 from scipy.optimize import minimize, minimize_scalar
 from scipy.signal import butter, filtfilt, lfilter
 
-from .estimator import Clock, Limits, wraps
-from .linalg import expm
-from .motors import MotorParameters
-from .noise import process_discretised
+from ..estimation.estimator import Clock, Limits, wraps
+from ..model.linalg import expm
+from ..model.motors import MotorParameters
+from ..model.noise import process_discretised
 
 MIN_SECONDS = 2.0
 MIN_SAMPLES = 1000

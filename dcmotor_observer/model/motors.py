@@ -48,9 +48,11 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .errors import FieldError
-from .schema import MOTOR_TYPES, OBSERVER_MODELS
 from .system import OutputInjectionSystem, zero_injection
+from ..errors import FieldError
+
+MOTOR_TYPES = ('armature', 'series', 'field')  # the motors (paper sections 3-5)
+OBSERVER_MODELS = ('full', 'current_fed', 'current_filtered')  # see ObserverModel
 
 
 @dataclass(frozen=True)

@@ -18,14 +18,14 @@ A :class:`SampleStream` receives the measured signals as they arrive (a JointSta
 position, and with ``io.current_source: effort`` its effort as the armature current, or
 a scalar such as a current), holds the latest value of every non-trigger signal
 (:class:`SampleAssembler`, a zero-order hold), and turns each trigger into a sample for
-the :class:`~dcmotor_observer.estimator.Estimator`. The observer node feeds it from
+the :class:`~dcmotor_observer.estimation.estimator.Estimator`. The observer node feeds it from
 subscriptions, the replay from a bag in log-time order; both call the same functions
 with the same times, so their estimates agree.
 
 The topics a design needs are written once, in :func:`input_topics`.
 
 :meth:`SampleStream.assemble` is the same assembly over a whole
-:class:`~dcmotor_observer.bag.ColumnBlock` of a bag (numpy, no Python call per message):
+:class:`~dcmotor_observer.io.bag.ColumnBlock` of a bag (numpy, no Python call per message):
 the samples, skip counts, stamps and times that feeding the block's messages one by one
 in their merged order (``seq``) through :meth:`SampleStream.joint_state` and
 :meth:`SampleStream.scalar` gives, with the held values and the time origin carried from
@@ -38,8 +38,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .config import Config
-from .estimator import Estimator
+from .estimator import Estimator, Limits, MonitorSettings
+from ..model.design import ObserverDesign
 
 NS = 1_000_000_000
 # scalar signals that arrive on topics of their own (std_msgs/Float64), by topic name
@@ -128,30 +128,38 @@ class SampleAssembler:
 class SampleStream:
     """Assemble samples from messages and estimate; see the module docstring."""
 
-    def __init__(self, config: Config):
-        """Set up the estimator and the assembler for the configured design."""
-        design = config.design
-        self.estimator = Estimator(design, config.limits, config.monitor,
-                                   config.sensors.current_noise_std)
-        self.joint = config['io.joint_name']
-        self.current_source = config['io.current_source']
-        self.effort_scale = config['io.effort_scale']
+    def __init__(self, design: ObserverDesign, limits: Limits,
+                 monitor: Optional[MonitorSettings] = None, current_noise_std: float = 0.0,
+                 joint: str = 'motor_joint', current_source: str = 'topic',
+                 effort_scale: float = 1.0):
+        """Set up the estimator (see :class:`Estimator`) and the assembler.
+
+        ``joint``: the name of the joint in JointState; ``current_source``: 'effort' (the
+        armature current is JointState.effort times ``effort_scale`` [A per unit]) or
+        'topic' (its own topic). :meth:`dcmotor_observer.params.config.Config.stream`
+        makes one from parameters.
+        """
+        self.estimator = Estimator(design, limits, monitor, current_noise_std)
+        self.joint = joint
+        self.current_source = current_source
+        self.effort_scale = effort_scale
         self.time = TimeBase()
         self.trigger_topic, self.held_topics, self.joint_signals = \
             input_topics(design.model.signals, self.current_source)
         self._position_in_joint = 'position' in self.joint_signals
         self._current_in_joint = 'armature_current' in self.joint_signals
-        self.assembler = SampleAssembler(self.held_topics, config.limits.stale_timeout)
+        self.assembler = SampleAssembler(self.held_topics, limits.stale_timeout)
         self.skips: Counter = Counter()  # reasons found before the estimator
         self.period: Counter = Counter()  # skips and accepted samples since take_period()
         self.last_sample: Optional[Dict[str, float]] = None
         self._index: Tuple[Optional[Tuple[str, ...]], int] = (None, -1)
 
-    def reconfigure(self, config: Config) -> None:
-        """Apply a new configuration from the next message on, keeping the estimate."""
-        self.estimator.configure(config.design, config.limits, config.monitor,
-                                 config.sensors.current_noise_std)
-        self.assembler.stale_timeout = config.limits.stale_timeout
+    def reconfigure(self, design: ObserverDesign, limits: Limits,
+                    monitor: Optional[MonitorSettings] = None,
+                    current_noise_std: Optional[float] = None) -> None:
+        """Apply a new design from the next message on, keeping the estimate."""
+        self.estimator.configure(design, limits, monitor, current_noise_std)
+        self.assembler.stale_timeout = limits.stale_timeout
 
     @property
     def topics(self) -> List[str]:
@@ -213,7 +221,7 @@ class SampleStream:
     def assemble(self, block, topic_map: Dict[str, str]) -> Dict[str, np.ndarray]:
         """Assemble the samples of a ColumnBlock: what the messages one by one would give.
 
-        ``block``: a :class:`~dcmotor_observer.bag.ColumnBlock` (the next messages of the
+        ``block``: a :class:`~dcmotor_observer.io.bag.ColumnBlock` (the next messages of the
         merged log-time order: blocks must come in order); ``topic_map``: bag topic ->
         signal name (:data:`JOINT_TOPIC` or a scalar signal; other topics of the block are
         ignored). Returns the samples that :meth:`joint_state` / :meth:`scalar` return for

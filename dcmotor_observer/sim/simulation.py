@@ -30,7 +30,7 @@ reference; R, L and the voltage do not matter and are not published), or a veloc
 loop (PI on the encoder's finite difference, at the sample rate) around that current
 loop. :class:`SensorModel` turns the truth into what a drive measures: encoder
 quantisation, Gaussian current noise and rare outliers. :func:`simulate` runs plant,
-sensors and the :class:`~dcmotor_observer.estimator.Estimator` and returns everything
+sensors and the :class:`~dcmotor_observer.estimation.estimator.Estimator` and returns everything
 the paper's Figures 3-15 show.
 """
 
@@ -40,13 +40,13 @@ from typing import Dict, Optional
 
 import numpy as np
 
-from .design import ObserverDesign
-from .errors import FieldError
-from .estimator import EstimateBatch, Estimator, Limits
-from .motors import Plant
 from .profiles import Profile
-from .schema import DRIVES
+from ..errors import FieldError
+from ..estimation.estimator import EstimateBatch, Estimator, Limits
+from ..model.design import ObserverDesign
+from ..model.motors import Plant
 
+DRIVES = ('voltage', 'current', 'velocity')  # what the simulated drive commands
 MAX_SAMPLES = 50_000_000  # a simulation longer than this is refused (memory)
 
 

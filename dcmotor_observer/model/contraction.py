@@ -36,11 +36,11 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .errors import FieldError
 from .linalg import balance, expm, solve_continuous_lyapunov
-from .schema import NORMS
+from ..errors import FieldError
 
 EPS = float(np.finfo(float).eps)
+NORMS = ('spectral', 'weighted', 'lyapunov')  # the norms a certificate is stated in
 
 
 def _square(M) -> np.ndarray:
@@ -216,7 +216,7 @@ def balancing_weights(M) -> np.ndarray:
     """Return diagonal weights w (powers of 2) that balance M: automatic units.
 
     diag(w) M diag(w)^-1 has rows and columns of comparable norm
-    (:func:`dcmotor_observer.linalg.balance`). For an error in (rad, A, rad/s, rad/s^2)
+    (:func:`dcmotor_observer.model.linalg.balance`). For an error in (rad, A, rad/s, rad/s^2)
     this is the choice of units in which the error dynamics are least
     non-normal (docs/derivations.md, "Contraction, log norms, Gershgorin").
     """

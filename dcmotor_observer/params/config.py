@@ -15,14 +15,14 @@
 """Flat parameter values -> the core's objects: the building half of the configuration.
 
 :func:`build` takes the flat ``name -> value`` dict that a node reads from its
-parameters, or :func:`dcmotor_observer.paramfile.load` from a file, checks it against
+parameters, or :func:`dcmotor_observer.params.paramfile.load` from a file, checks it against
 the schema (:mod:`schema`, :mod:`paramfile`) and builds a :class:`Config`: the motor,
 the sensors and model noise, the sample limits, the observer design (running a tuner
 for ``auto`` and ``max_rate``), the predicted noise error and the residual monitor's
 settings. A file therefore means the same thing to both nodes, the CLI and the replay.
 
 The core's fields are filled from parameter names through
-:data:`dcmotor_observer.schema.PARAMETER_OF` (the one place the two are mapped).
+:data:`dcmotor_observer.params.schema.PARAMETER_OF` (the one place the two are mapped).
 """
 
 from dataclasses import dataclass, field, replace
@@ -33,16 +33,17 @@ from typing import Any, Dict, Optional, Tuple
 import numpy as np
 
 from . import paramfile
-from .design import ObserverDesign
-from .errors import FieldError
-from .estimator import Limits, MonitorSettings
 from .joints import is_multi, joint_values, joints_of
-from .motors import make_observer_model, make_plant, MotorParameters
-from .noise import inputs_for, predict, Prediction, shares
-from .profiles import Profile
 from .schema import PARAMETER_OF, SCHEMA
-from .simulation import Disturbance, Drive, ModelNoise, Scenario, SensorModel
-from .tuning import auto_tune, closed_form_gains, max_rate_tune
+from ..errors import FieldError
+from ..estimation.estimator import Limits, MonitorSettings
+from ..estimation.stream import SampleStream
+from ..model.design import ObserverDesign
+from ..model.motors import make_observer_model, make_plant, MotorParameters
+from ..model.noise import inputs_for, predict, Prediction, shares
+from ..model.tuning import auto_tune, closed_form_gains, max_rate_tune
+from ..sim.profiles import Profile
+from ..sim.simulation import Disturbance, Drive, ModelNoise, Scenario, SensorModel
 
 
 def _fields(cls_name: str, values: Dict[str, Any]) -> Dict[str, Any]:
@@ -291,6 +292,17 @@ class Config:
         """Return one parameter value."""
         return self.values[name]
 
+    def estimation(self) -> Dict[str, Any]:
+        """Return what an Estimator takes: design, limits, monitor, current_noise_std."""
+        return {'design': self.design, 'limits': self.limits, 'monitor': self.monitor,
+                'current_noise_std': self.sensors.current_noise_std}
+
+    def stream(self) -> SampleStream:
+        """Return the SampleStream of this configuration (the node's and the replay's)."""
+        return SampleStream(joint=self['io.joint_name'],
+                            current_source=self['io.current_source'],
+                            effort_scale=self['io.effort_scale'], **self.estimation())
+
     def profile(self, prefix: str) -> Profile:
         """Return the :class:`Profile` of 'simulator.voltage' (or field_voltage, load, ...)."""
         return profile_from(self.values, prefix)
@@ -359,7 +371,7 @@ def build_joints(params: Dict[str, Any], observer: bool = True,
 
     A single-joint file gives {io.joint_name: its Config}; with io.joint_names, each
     joint's values are the shared ones with its own section over them
-    (:mod:`dcmotor_observer.joints`), and an error names the joint. ``only`` builds that
+    (:mod:`dcmotor_observer.params.joints`), and an error names the joint. ``only`` builds that
     joint alone (tuning every joint of a six-joint file takes seconds).
     """
     values, warnings = paramfile.validate(params, strict=strict)
@@ -391,7 +403,7 @@ def load_joints(path: str, node_name: Optional[str] = None,
 
 def load_config(path: str, node_name: Optional[str] = None, observer: bool = True,
                 joint: Optional[str] = None) -> Config:
-    """Read and build a config file (see :func:`dcmotor_observer.paramfile.load`).
+    """Read and build a config file (see :func:`dcmotor_observer.params.paramfile.load`).
 
     A many-joint file needs ``joint`` (one of io.joint_names); a single-joint file takes
     none, or its own io.joint_name.

@@ -16,7 +16,7 @@
 
 * :func:`paper_design`: the paper's structure (26) / (31) / (41) with the examples' free
   gains (Example 1: g11 = 1000, g22 = 0; Example 2: g11 = g22 = 200; Example 3: the
-  closed form of :func:`~dcmotor_observer.motors.field_closed_form`).
+  closed form of :func:`~dcmotor_observer.model.motors.field_closed_form`).
 * :func:`auto_tune` (``observer.tuning: auto``): the least predicted velocity error for
   the declared noise, certified. See below and docs/tuning.md.
 * :func:`max_rate_tune` (``observer.tuning: max_rate``): the fastest certified rate
@@ -27,7 +27,7 @@ auto: noise-aware, certified
 The declared sensors (encoder quantisation q^2/12, current noise) and model noise (the
 unmodelled torque and, for current_filtered, the drive current as random walks) give,
 for any gain G, the predicted steady-state error of the sampled observer
-(:func:`dcmotor_observer.noise.predict`). auto minimises the predicted velocity error
+(:func:`dcmotor_observer.model.noise.predict`). auto minimises the predicted velocity error
 variance over every entry of G, subject to the certificate: the error matrix A - GC
 must contract in the design's norm at a rate of at least ``min_rate`` [1/s] (and, in the
 lyapunov norm, with a peak bound <= max_peak). It starts from the Kalman-Bucy gain of
@@ -35,7 +35,7 @@ the error dynamics with a prescribed degree of stability (the Riccati equation o
 A + D C + min_rate I, D the injection's output Jacobian, so that every eigenvalue of
 A - GC lies left of -min_rate), certifies it (raising the degree of stability if it
 falls short), and refines it on the exact discrete prediction by BFGS with the exact
-gradient (:func:`dcmotor_observer.noise.variance_gradient`), every step certified.
+gradient (:func:`dcmotor_observer.model.noise.variance_gradient`), every step certified.
 Deterministic; in effect a Kalman filter that keeps its certificate (docs/tuning.md).
 
 max_rate: fastest certificate within a bandwidth
@@ -54,13 +54,12 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from .contraction import balancing_weights, log_norm, lyapunov_metric, peak_bound_of, \
-    transformed
+from .contraction import balancing_weights, log_norm, lyapunov_metric, peak_bound_of, transformed
 from .design import MAX_GAIN, ObserverDesign
-from .errors import FieldError
 from .linalg import solve_continuous_are
 from .motors import field_closed_form, ObserverModel
 from .noise import NoiseInputs, variance_gradient
+from ..errors import FieldError
 
 
 def paper_design(model: ObserverModel, **kwargs) -> ObserverDesign:
@@ -172,7 +171,7 @@ def _refine(system, G0: np.ndarray, dt: float, noise: NoiseInputs, velocity: int
     """Minimise the predicted velocity variance from a certified G0 (BFGS, exact gradient).
 
     Every entry of G moves on its own scale (the magnitude of its row and column in G0);
-    the objective is the log of the variance (:func:`dcmotor_observer.noise.
+    the objective is the log of the variance (:func:`dcmotor_observer.model.noise.
     variance_gradient`); a step that leaves the region or does not decrease the objective
     enough (Armijo) is halved, so every iterate is certified. A line search refused three
     times by the certificate ends the search: the optimum is then on the edge of the
@@ -311,6 +310,11 @@ def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: 
 
 
 _CACHE: dict = {}
+
+
+def clear_cache() -> None:
+    """Forget the designs :func:`auto_tune` found (the next call searches again)."""
+    _CACHE.clear()
 
 
 def _hashable(noise: NoiseInputs) -> tuple:

@@ -31,14 +31,14 @@ user wrote.
 from dataclasses import dataclass
 from typing import Any, Dict, Optional, Tuple
 
+from ..model.contraction import NORMS
+from ..model.motors import MOTOR_TYPES, OBSERVER_MODELS
+from ..sim.profiles import PROFILE_KINDS
+from ..sim.simulation import DRIVES
+
 INF = float('inf')
 
-MOTOR_TYPES = ('armature', 'series', 'field')
-OBSERVER_MODELS = ('full', 'current_fed', 'current_filtered')
 TUNINGS = ('paper', 'manual', 'closed_form', 'auto', 'max_rate')
-NORMS = ('spectral', 'weighted', 'lyapunov')
-PROFILE_KINDS = ('constant', 'step', 'square', 'sine', 'smooth_square')
-DRIVES = ('voltage', 'current', 'velocity')
 CURRENT_SOURCES = ('topic', 'effort')
 
 

@@ -27,7 +27,7 @@ node that serves several of them lists the joints and gives each what differs::
           motor: {inertia: 1.1e-4}           # right_wheel.motor.inertia
 
 Each joint's values are the shared values with its own ``<joint>.<name>`` laid over
-them, for the names :func:`dcmotor_observer.schema.per_joint` allows (motor, sensors,
+them, for the names :func:`dcmotor_observer.params.schema.per_joint` allows (motor, sensors,
 observer, limits, monitor, the current's source, the simulated drive). A joint's values
 are an ordinary single-joint parameter set (``io.joint_name`` = the joint,
 ``io.joint_names`` empty), so every joint is built, checked and run by the same code as

@@ -40,13 +40,13 @@ import rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
-from .conversions import SENSOR_QOS, stamp_ns
-from .runner import make_executor
-from .. import paramfile
-from ..config import load_joints
 from ..errors import eigenvalues_text
+from ..estimation.report import disturbance_report
+from ..nodes.conversions import SENSOR_QOS, stamp_ns
+from ..nodes.runner import make_executor
+from ..params import paramfile
+from ..params.config import load_joints
 from ..paths import config_file
-from ..report import disturbance_report
 
 
 class Monitor(Node):
@@ -202,7 +202,7 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
         for joint, (t, w, w_hat) in tables.items():
             for row in zip(t, w, w_hat, w_hat - w):
                 f.write(joint + ',' + ','.join(f'{x:.10g}' for x in row) + '\n')
-    from ..plots import overview
+    from ..commands.plots import overview
     first = next(iter(tables))
     t, w, w_hat = tables[first]
     png = overview(os.path.join(out, 'demo.png'), {'t': t, 'omega': w, 'omega_hat': w_hat},

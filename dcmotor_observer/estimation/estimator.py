@@ -51,9 +51,9 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .design import ObserverDesign
-from .errors import FieldError
-from .linalg import first_order_filter
+from ..errors import FieldError
+from ..model.design import ObserverDesign
+from ..model.linalg import first_order_filter
 
 CLOCKS = ('stamps', 'regular')
 GATE_WINDOW = 7  # values in the outlier gate's median
@@ -463,7 +463,7 @@ class MonitorSettings:
     consistency_window [s], consistency_ratio: the slow check of the noise model itself: a
     ratio over the whole run, or over a window of this length, above consistency_ratio
     says the noise model is too optimistic (the predicted errors too low); velocity_std
-    [rad/s]: the predicted velocity error; shares (:class:`dcmotor_observer.noise.
+    [rad/s]: the predicted velocity error; shares (:class:`dcmotor_observer.model.noise.
     Shares`): what each noise source adds to it and to the residuals, to say by how much.
     """
 

@@ -64,16 +64,16 @@ from typing import Dict, Iterator, List, Optional, Tuple
 
 import numpy as np
 
-from . import paramfile
-from .bag import BagReader, BagWriter, FLOAT64, JOINT_STATE, joint_state
-from .config import Config, config_of
-from .estimator import wraps
-from .joints import is_multi, joints_of
-from .paths import config_file
 from .record import CONFIG_KEY
-from .report import data_causes, disturbance_report, inconsistency, losses, noise_report, \
-    optimism
-from .stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
+from ..estimation.estimator import wraps
+from ..estimation.report import data_causes, disturbance_report, inconsistency, losses, \
+    noise_report, optimism
+from ..estimation.stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS, SampleStream
+from ..io.bag import BagReader, BagWriter, FLOAT64, JOINT_STATE, joint_state
+from ..params import paramfile
+from ..params.config import Config, config_of
+from ..params.joints import is_multi, joints_of
+from ..paths import config_file
 
 BLOCK = 20000  # samples per Estimator.process call (both methods)
 IDENTIFY_SIGNALS = ('t', 'position', 'armature_current', 'field_current', 'armature_voltage',
@@ -419,14 +419,14 @@ def read_samples(bag: str, config: Optional[str] = None, node: str = 'observer',
     reader.topics()
     cfg, used = config_for(reader, config, node, joint)
     if observer_model is not None and observer_model != cfg['observer.model']:
-        from .config import build
+        from ..params.config import build
         values = dict(cfg.values)
         values.update({'observer.model': observer_model, 'observer.tuning': 'paper',
                        'observer.gains': [], 'observer.gain_matrix': [],
                        'observer.estimate_load': False, 'observer.certificate_norm':
                        'spectral'})
         cfg = build(values)
-    src = ColumnSamples(reader, SampleStream(cfg), joint_topic)
+    src = ColumnSamples(reader, cfg.stream(), joint_topic)
     # only what identify fits (not the stamps in ns, the order, the optional load): the
     # memory of a long recording is these arrays, twice while they are joined
     parts = [{k: v for k, v in p.items() if k in IDENTIFY_SIGNALS} for p in src.chunks(BLOCK)]
@@ -823,7 +823,7 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
     reader = BagReader(bag)
     reader.topics()
     cfg, used = config_for(reader, config, node, joint)
-    stream = SampleStream(cfg)
+    stream = cfg.stream()
     fast = method == 'columns'
     kind = ColumnSamples if fast else BagSamples
     source = kind(reader, stream, joint_topic, _Progress(progress))

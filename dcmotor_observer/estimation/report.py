@@ -28,8 +28,8 @@ from collections import Counter
 import math
 from typing import Dict, List, Mapping, Optional, Sequence
 
-from .contraction import Certificate
 from .estimator import MonitorSettings, MonitorState
+from ..model.contraction import Certificate
 
 
 LOSS_SHARE = 0.01  # a run that skipped or missed more of its samples than this warns
@@ -61,8 +61,8 @@ def data_causes(wrapped: int, backwards: int, accepted: int,
     """Return what the data did that makes residuals large without a wrong model.
 
     ``wrapped``: position jumps of an angle reported modulo a turn
-    (:func:`dcmotor_observer.estimator.wraps`); ``backwards``: samples skipped for a stamp
-    behind the one before, counted when more than ``share`` of the samples.
+    (:func:`~dcmotor_observer.estimation.estimator.wraps`); ``backwards``: samples skipped
+    for a stamp behind the one before, counted when more than ``share`` of the samples.
     """
     causes = []
     if wrapped:
@@ -125,7 +125,7 @@ def optimism(state: MonitorState, run_ratio, settings: MonitorSettings) -> Optio
 
     From the residual ratios over the whole run (``run_ratio``, per output) and over the
     consistency window at its highest: by how much the predicted velocity error is too
-    low (:meth:`~dcmotor_observer.noise.Shares.factor`: which noise sources reach which
+    low (:meth:`~dcmotor_observer.model.noise.Shares.factor`: which noise sources reach which
     residuals). Above monitor.consistency_ratio the noise model is too optimistic; a
     residual above it that hardly moves the velocity error is still a noise model that
     does not fit that output.

@@ -142,7 +142,7 @@ def _serializer(msgtype: str) -> Callable[[dict], bytes]:
     The one use of a private API: mcap-ros2-support serialises from a msgdef only inside its
     own ``mcap_ros2.writer.Writer.write_message``, which writes its own MCAP file (without the
     QoS metadata rosbag2 needs); there is no public serializer to call. Float64 and
-    JointState in bulk go through :mod:`dcmotor_observer.cdr` instead (same bytes, tested).
+    JointState in bulk go through :mod:`dcmotor_observer.io.cdr` instead (same bytes, tested).
     """
     from mcap_ros2._dynamic import serialize_dynamic
     if msgtype not in MSGDEFS:
@@ -1465,7 +1465,7 @@ class BagReader:
         Fast path (every file indexed, no message compression): each chunk is read and
         decompressed once, its messages found through the chunk's message indexes (or a
         scan of its records when it has none) and decoded per channel with numpy
-        (:mod:`dcmotor_observer.cdr`); messages whose layout differs from the others' are
+        (:mod:`dcmotor_observer.io.cdr`); messages whose layout differs from the others' are
         decoded one by one. Otherwise the whole read goes through :meth:`messages`.
         ``report.fast_path`` says whether every message took the bulk path,
         ``report.fallbacks`` why not. The topics and types are checked at once (ValueError).

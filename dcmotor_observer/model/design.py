@@ -35,10 +35,10 @@ import numpy as np
 
 from .contraction import balancing_weights, Certificate, certify, disturbance_bound, \
     DisturbanceBound, log_norm, lyapunov_metric, peak_bound_of, transformed
-from .errors import FieldError
 from .motors import ObserverModel
 from .observer import Observer
 from .system import OutputInjectionSystem
+from ..errors import FieldError
 
 MAX_GAIN = 1e15  # [1/s^k]: no sampled observer needs more, and beyond it expm overflows
 

@@ -358,7 +358,7 @@ def inputs_for(design, sensors, model_noise, estimate_load: Optional[bool] = Non
 
     Output noise: encoder quantisation q / sqrt(12) with sensors.position_noise_std, and
     current noise, mapped into the model's coordinates
-    (:class:`~dcmotor_observer.motors.NoiseMaps`). Process noise: the model's own random
+    (:class:`~dcmotor_observer.model.motors.NoiseMaps`). Process noise: the model's own random
     walks; with a load state, the unmodelled torque as a random walk of intensity
     model_noise.torque_rate [N*m/sqrt(s)] (divided by J: the load state is an
     acceleration); a broadband unmodelled torque as white noise of intensity

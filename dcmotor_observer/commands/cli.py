@@ -39,9 +39,9 @@ from typing import List, Optional
 
 import numpy as np
 
-from .errors import eigenvalues_text
 from .fleet import jsonable
-from .schema import NORMS
+from ..errors import eigenvalues_text
+from ..params.schema import NORMS
 
 
 def _fmt(v) -> str:
@@ -130,10 +130,10 @@ def _print_summary(summary: dict) -> None:
 
 
 def _tune(args) -> int:
-    from . import paramfile
-    from .config import load_config
-    from .joints import is_multi, joints_of
-    from .paths import config_file
+    from ..params import paramfile
+    from ..params.config import load_config
+    from ..params.joints import is_multi, joints_of
+    from ..paths import config_file
     path = config_file(args.config)
     params = paramfile.load(path, args.node)
     try:
@@ -161,8 +161,8 @@ def _tune(args) -> int:
 
 def _write_tuned(path: str, params: dict, cfgs: dict, out: str) -> None:
     """Write the parameter file with each tuned joint's observer.tuned_* values."""
-    from . import paramfile
-    from .config import tuned_parameters
+    from ..params import paramfile
+    from ..params.config import tuned_parameters
     values = dict(params, **tuned_parameters(cfgs, bool(params.get('io.joint_names'))))
     text = paramfile.dump_values(dict(sorted(values.items())),
                                  header=f'Written by tune --write from {os.path.abspath(path)}')
@@ -173,7 +173,7 @@ def _write_tuned(path: str, params: dict, cfgs: dict, out: str) -> None:
 
 
 def _tune_one(cfg, args) -> int:
-    from .report import disturbance_report, noise_report
+    from ..estimation.report import disturbance_report, noise_report
     d = cfg.design
     cert = d.certificate()
     s = d.system
@@ -227,7 +227,7 @@ def _positive(name: str, value: Optional[float], low: float = 0.0, closed: bool 
 
 
 def _analyze(args) -> int:
-    from .contraction import certify
+    from ..model.contraction import certify
     M = parse_matrix(args.matrix)
     _positive('--dt', args.dt)
     _positive('--max-peak', args.max_peak, 1.0, closed=True)
@@ -275,10 +275,10 @@ def check_output(flag: str, path: str, folder: bool) -> None:
 
 
 def _simulate(args) -> int:
-    from .config import load_config
-    from .paths import config_file
     from .plots import run_figures
-    from .simulation import simulate
+    from ..params.config import load_config
+    from ..paths import config_file
+    from ..sim.simulation import simulate
     _positive('--duration', args.duration)
     _positive('--dt', args.dt)
     check_output('--out', args.out, folder=True)
@@ -314,8 +314,8 @@ def _simulate(args) -> int:
 
 def _joints_to_replay(bags, args) -> list:
     """Return, per bag, the joints to replay: --joint, else every joint of a many-joint file."""
-    from .bag import BagReader
     from .replay import joints_for
+    from ..io.bag import BagReader
     if args.joint is not None:
         return [[args.joint] for _ in bags]
     out = []
@@ -357,8 +357,8 @@ def _replay(args) -> int:
 
 
 def _record(args) -> int:
-    from .paths import config_file
     from .record import record
+    from ..paths import config_file
     _positive('--duration', args.duration)
     check_output('--out', args.out, folder=True)
     _emit(record(config_file(args.config), args.duration, args.out, node=args.node),

@@ -15,7 +15,7 @@
 r"""Replay a fleet of bags in parallel processes: one output folder per bag, one table.
 
 ``replay BAG [BAG ...] --out DIR [--jobs N]`` with several bags, or with a folder of bags,
-replays each bag (:func:`~dcmotor_observer.replay.replay`) in a process of its own, at
+replays each bag (:func:`~dcmotor_observer.commands.replay.replay`) in a process of its own, at
 most N at once (default: the number of cores this process may use), into
 ``DIR/<bag name>/`` (``estimates``, ``replay.csv``, ``replay.png``, and ``summary.json``:
 the bag's summary, or its error), and prints a table: bag, status, samples, skipped,
@@ -204,7 +204,7 @@ def _context():
     """Return the process start method: a fork server with the replay imported once."""
     if 'forkserver' in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context('forkserver')
-        ctx.set_forkserver_preload(['dcmotor_observer.replay'])
+        ctx.set_forkserver_preload(['dcmotor_observer.commands.replay'])
         return ctx
     return multiprocessing.get_context('spawn')
 

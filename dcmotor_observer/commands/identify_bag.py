@@ -15,8 +15,8 @@
 """``identify BAG [--config SEED] --out FILE``: a recorded bag -> a parameter file.
 
 Reads the bag's samples as the live node would assemble them
-(:func:`dcmotor_observer.replay.read_samples`), fits them
-(:func:`dcmotor_observer.identify.identify`), and writes a ROS 2 parameter file: the
+(:func:`dcmotor_observer.commands.replay.read_samples`), fits them
+(:func:`dcmotor_observer.identify.fit.identify`), and writes a ROS 2 parameter file: the
 seed's parameters (or the shipped defaults) overlaid with what was identified, loadable
 unchanged by both nodes and every verb. The file is built back before it is written, so
 a file that would not start a node is never written.
@@ -31,12 +31,12 @@ import math
 import os
 from typing import Dict, List, Optional
 
-from . import paramfile
-from .config import build, build_joints, tuned_parameters
-from .identify import identify
-from .joints import is_multi, joints_of
 from .replay import params_for, read_samples
-from .schema import SCHEMA
+from ..identify.fit import identify
+from ..params import paramfile
+from ..params.config import build, build_joints, tuned_parameters
+from ..params.joints import is_multi, joints_of
+from ..params.schema import SCHEMA
 
 GAINS = ('observer.gains', 'observer.gain_matrix', 'observer.velocity_gain',
          'observer.load_gain', 'observer.tuned_gains', 'observer.tuned_metric',
@@ -47,7 +47,7 @@ COMMENTED = {'J': 'motor.inertia', 'Bv/J': 'motor.viscous_friction',
              'L': 'motor.armature_inductance'}
 
 
-def _seed_values(config) -> Dict[str, object]:
+def seed_values(config) -> Dict[str, object]:
     """Return the seed's values that differ from the schema defaults (kept in the output)."""
     return {k: v for k, v in config.values.items()
             if k in SCHEMA and not SCHEMA[k].alias_of and v != SCHEMA[k].default}
@@ -71,7 +71,7 @@ def held_out_warnings(result, cfg) -> List[str]:
 
     The ratios are the observer's outputs' (position, and the current where the observer
     measures it); what a misfit means for the predicted velocity error comes from the
-    design's noise sources (:meth:`dcmotor_observer.noise.Shares.factor`).
+    design's noise sources (:meth:`dcmotor_observer.model.noise.Shares.factor`).
     """
     names = ('position', 'current')
     ratios = [result.quality.get(f'{n}_innovation_ratio_held_out') for n in names]
@@ -118,7 +118,7 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
                  hold_out: float = 0.25, joint_topic: str = '/joint_states',
                  node: str = 'observer', joint: Optional[str] = None) -> dict:
     """Identify from a bag and write the parameter file ``out``; return the summary."""
-    from .bag import BagReader
+    from ..io.bag import BagReader
     reader = BagReader(bag)
     types = reader.topics()
     has_voltage = any(t.strip('/').split('/')[-1] == 'armature_voltage' for t in types)
@@ -164,7 +164,7 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
         cfgs = build_joints(values)
     else:
         result, seed = results[joint]
-        values = _seed_values(seed)
+        values = seed_values(seed)
         for k in GAINS:
             values.pop(k, None)
         values.update(result.parameters)
