@@ -62,7 +62,7 @@ def write_bag(config: str, seconds: float, path: str, start_ns: int = START) -> 
     checks the messages equal record's).
     """
     import numpy as np
-    from dcmotor_observer.commands.record import CONFIG_KEY
+    from dcmotor_observer.io.bag import CONFIG_KEY
     from dcmotor_observer.io.bag import BagWriter
     from dcmotor_observer.params.config import load_config
     from dcmotor_observer.sim.simulation import run_plant

@@ -362,12 +362,12 @@ special = [0.0, -0.0, np.nan, -np.nan, np.inf, -np.inf, 1e-4, 9.99999999995e-5,
                               lambda b: float(np.array([b], dtype=np.uint64).view(float)[0]))),
                 min_size=1, max_size=80))
 def test_property_format_g10_is_printf_byte_for_byte(values):
-    from dcmotor_observer.commands.replay import format_g10
+    from dcmotor_observer.io.csvtext import format_g10
     assert _text(format_g10(np.array(values))) == ['%.10g' % v for v in values]
 
 
 def test_format_g10_on_the_replays_columns_and_every_power_of_ten():
-    from dcmotor_observer.commands.replay import format_g10
+    from dcmotor_observer.io.csvtext import format_g10
     rng = np.random.default_rng(5)
     x = np.concatenate([np.arange(20001) * 1e-3, rng.normal(size=20000),
                         rng.normal(size=20000) * 10.0 ** rng.integers(-30, 30, 20000),
@@ -381,7 +381,7 @@ def test_format_g10_on_the_replays_columns_and_every_power_of_ten():
 @given(st.lists(st.integers(-2 ** 63, 2 ** 63 - 1), min_size=1, max_size=50),
        st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=5, max_size=5))
 def test_property_csv_rows_equal_the_per_row_format(stamps, row):
-    from dcmotor_observer.commands.replay import csv_rows, format_int
+    from dcmotor_observer.io.csvtext import csv_rows, format_int
     assert _text(format_int(np.array(stamps, dtype=np.int64))) == [str(v) for v in stamps]
     cols = [np.full(len(stamps), v) for v in row]
     want = ''.join('%d,%.10g,%.10g,%.10g,%.10g,%.10g\n' % ((s,) + tuple(row)) for s in stamps)
@@ -404,11 +404,11 @@ def _messages_of(bag):
 
 def _replay_both(bag, tmp_path, config=None, block=None, read=None, monkeypatch=None):
     """Replay by both methods; assert equal outputs; return the fast summary."""
-    from dcmotor_observer.commands import replay as rp
+    from dcmotor_observer.commands import bagsamples, replay as rp
     if block:
         monkeypatch.setattr(rp, 'BLOCK', block)
     if read:
-        monkeypatch.setattr(rp, 'READ_MESSAGES', read)
+        monkeypatch.setattr(bagsamples, 'READ_MESSAGES', read)
     out = {}
     for method in ('messages', 'columns'):
         d = str(tmp_path / f'out_{method}')

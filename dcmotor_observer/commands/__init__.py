@@ -15,7 +15,8 @@
 
 """The verbs and what they run.
 
-:mod:`.cli` (argparse only), record, replay, fleet, identify on a bag, plots. Layer 4.
+:mod:`.cli` (argparse only), record, replay, fleet, identify on a bag; the samples of a
+bag (:mod:`.bagsamples`, shared by replay and identify) and the plots. Layer 4.
 """
 
-__all__ = ['cli', 'record', 'replay', 'fleet', 'identify_bag', 'plots']
+__all__ = ['bagsamples', 'cli', 'fleet', 'identify_bag', 'plots', 'record', 'replay']

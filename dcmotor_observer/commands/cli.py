@@ -314,7 +314,7 @@ def _simulate(args) -> int:
 
 def _joints_to_replay(bags, args) -> list:
     """Return, per bag, the joints to replay: --joint, else every joint of a many-joint file."""
-    from .replay import joints_for
+    from .bagsamples import joints_for
     from ..io.bag import BagReader
     if args.joint is not None:
         return [[args.joint] for _ in bags]

@@ -15,7 +15,7 @@
 """``identify BAG [--config SEED] --out FILE``: a recorded bag -> a parameter file.
 
 Reads the bag's samples as the live node would assemble them
-(:func:`dcmotor_observer.commands.replay.read_samples`), fits them
+(:func:`dcmotor_observer.commands.bagsamples.read_samples`), fits them
 (:func:`dcmotor_observer.identify.fit.identify`), and writes a ROS 2 parameter file: the
 seed's parameters (or the shipped defaults) overlaid with what was identified, loadable
 unchanged by both nodes and every verb. The file is built back before it is written, so
@@ -31,7 +31,7 @@ import math
 import os
 from typing import Dict, List, Optional
 
-from .replay import params_for, read_samples
+from .bagsamples import params_for, read_samples
 from ..identify.fit import identify
 from ..params import paramfile
 from ..params.config import build, build_joints, tuned_parameters

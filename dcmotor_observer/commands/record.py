@@ -30,13 +30,11 @@ k's noise is seeded [simulator.seed, k]. The joints share one simulator.rate.
 import time
 from typing import Optional
 
-from ..io.bag import BagWriter, FLOAT64, JOINT_STATE, joint_state
+from ..io.bag import BagWriter, CONFIG_KEY, FLOAT64, JOINT_STATE, joint_state
 from ..params import paramfile
 from ..params.config import load_joints
 from ..params.joints import is_multi
 from ..sim.simulation import run_plant
-
-CONFIG_KEY = 'dcmotor_observer.params_file'
 
 
 def record(config_path: str, duration: float, out: str, start_ns: Optional[int] = None,

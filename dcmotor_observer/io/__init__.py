@@ -13,9 +13,9 @@
 # limitations under the License.
 
 
-"""Bags and messages: MCAP (:mod:`.bag`) and CDR (:mod:`.cdr`).
+"""Bags and messages: MCAP (:mod:`.bag`), CDR (:mod:`.cdr`), CSV text (:mod:`.csvtext`).
 
 Topic names and message types live here; nothing of the core is imported.
 """
 
-__all__ = ['bag', 'cdr']
+__all__ = ['bag', 'cdr', 'csvtext']

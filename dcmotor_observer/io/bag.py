@@ -65,6 +65,8 @@ _HEADER = 'builtin_interfaces/Time stamp\nstring frame_id\n'
 _SEP = '=' * 80 + '\n'
 FLOAT64 = cdr.FLOAT64
 JOINT_STATE = cdr.JOINT_STATE
+# the summary's metadata key of the parameter file a recording was made with
+CONFIG_KEY = 'dcmotor_observer.params_file'
 
 # ros2msg definitions as rosbag2 stores them: the type, then each dependency.
 MSGDEFS = {

@@ -57,7 +57,6 @@ observer.tuned_* (``ros2 param dump`` then gives a file that starts without tuni
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 import functools
-import math
 import time
 from typing import Any, Dict, List, Optional, Tuple
 
@@ -70,11 +69,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from . import params
-from .conversions import certificate_values, kv, LEVEL_NAMES, SENSOR_QOS, stamp_ns, values_of
+from . import diagnostics, params
+from .conversions import SENSOR_QOS, stamp_ns
 from .params import StartupError
 from .runner import main_for, StopFlag
-from ..estimation.report import disturbance_report, inconsistency, noise_report, optimism
+from ..estimation.report import disturbance_report, noise_report
 from ..estimation.stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS
 from ..io.cdr import float64_message, float64_value, JointStateReader, JointStateWriter
 from ..params.config import build, Config, manual_gains_of, runs_tuner, tuned_parameters
@@ -127,6 +126,20 @@ class Channel:
     def topic(self, name: str) -> str:
         """Return the topic of one of the joint's inputs (joint_states is shared)."""
         return name if name == JOINT_TOPIC else self.prefix + name
+
+    def take_period(self) -> diagnostics.Period:
+        """Return what the diagnostics period saw, and start a new one."""
+        e = self.stream.estimator
+        mon = e.monitor
+        out = diagnostics.Period(counts=self.stream.take_period(),
+                                 received=dict(self.rx_counts),
+                                 missing=e.counts.missing - self.missing_reported,
+                                 monitor=mon.period)
+        self.missing_reported = e.counts.missing
+        mon.reset_period()
+        for k in self.rx_counts:
+            self.rx_counts[k] = 0
+        return out
 
 
 def _report_fields(cfg: Config, cert) -> dict:
@@ -564,108 +577,9 @@ class ObserverNode(Node):
 def channel_status(ch: Channel, now: float, node_name: str, diag_period: float,
                    multi: bool, retune: Tuple[str, str] = ('idle', 'none')
                    ) -> DiagnosticStatus:
-    """Return a joint's status: certificate, rates, skips, monitor, retune, level.
-
-    It starts a new counting period.
-    """
-    period = ch.stream.take_period()
-    cfg, cert = ch.cfg, ch.cert
-    name = f'{node_name}: velocity observer' + (f' {ch.joint}' if multi else '')
-    st = DiagnosticStatus(name=name, hardware_id=ch.joint)
-    values = certificate_values(cert) + values_of(ch.reports)
-    for topic in ch.stream.topics:
-        values.append(kv(f'rate.{ch.topic(topic)} [Hz]', ch.rx_counts[topic] / diag_period))
-        age = now - ch.last_rx[topic] if topic in ch.last_rx else math.inf
-        values.append(kv(f'age.{ch.topic(topic)} [s]', age))
-    e = ch.stream.estimator
-    values.append(kv('samples.accepted', e.accepted))
-    values.append(kv('samples.published', ch.published))
-    values.append(kv('samples.missing_by_stamps', e.counts.missing))
-    missing_now = e.counts.missing - ch.missing_reported
-    ch.missing_reported = e.counts.missing
-    for reason, n in sorted(ch.stream.counts.items()):
-        values.append(kv(f'skipped.{reason}', n))
-    for event, n in sorted(e.events.items()):
-        values.append(kv(f'events.{event}', n))
-    skipped_now = sum(n for k, n in period.items() if k != 'accepted')
-    values.append(kv('skipped_last_period', skipped_now))
-    mon = e.monitor
-    for out_name, r in zip(mon.s.output_names, mon.period.last_ratio):
-        values.append(kv(f'monitor.residual_ratio.{out_name}', r))
-    values.append(kv('monitor.max_residual_ratio_last_period', mon.period.max_ratio))
-    values.append(kv('monitor.inconsistent_time [s]', mon.state.inconsistent_time))
-    run_ratio = mon.run_ratio()
-    for out_name, r, w in zip(mon.s.output_names, run_ratio, mon.state.window_ratio):
-        values.append(kv(f'monitor.run_ratio.{out_name}', r))
-        values.append(kv(f'monitor.window_ratio.{out_name}', w))
-    values.append(kv('retune', retune[0]))
-    values.append(kv('retune.last', retune[1]))
-    st.values = values
-    finding = inconsistency(mon.period, mon.s, cfg.design.estimate_load)
-    too_low = optimism(mon.state, run_ratio, mon.s)
-    if too_low:
-        finding = f'{finding}; {too_low}' if finding else too_low
-    mon.reset_period()
-    trigger = ch.stream.trigger_topic
-    silent = now - ch.last_rx.get(trigger, -math.inf)
-    stale = cfg.limits.stale_timeout
-    missing = [ch.topic(t) for t in ch.stream.topics if t != 'load_torque' and
-               now - ch.last_rx.get(t, -math.inf) > stale]
-    accepted = period.get('accepted', 0)
-    if silent > stale or (trigger == JOINT_TOPIC and ch.rx_counts[trigger] and
-                          not accepted and _never_there(period, ch.joint)):
-        st.level = DiagnosticStatus.STALE
-        if silent > stale:
-            st.message = (f'no {ch.topic(trigger)} for {silent:.3g} s'
-                          if math.isfinite(silent) else f'no {ch.topic(trigger)} received yet')
-        else:
-            st.message = f'{JOINT_TOPIC} arrive without joint {ch.joint}'
-        if missing:
-            st.message += f'; silent inputs: {", ".join(missing)}'
-    elif ch.rx_counts[trigger] and not accepted:
-        st.level = DiagnosticStatus.ERROR
-        st.message = f'inputs arrive but no sample was usable (most often: {_most(period)})'
-        if missing:
-            st.message += f'; silent inputs: {", ".join(missing)}'
-    elif not cert.contracting or missing or skipped_now or finding or missing_now:
-        st.level = DiagnosticStatus.WARN
-        parts = []
-        if finding:
-            parts.append(finding)
-        if not cert.contracting:
-            parts.append('gains do not contract (allowed by observer.allow_non_contracting)')
-        if missing:
-            parts.append(f'silent inputs: {", ".join(missing)}')
-        if skipped_now:
-            parts.append(f'{skipped_now} samples skipped (most often: {_most(period)})')
-        if missing_now:
-            parts.append(f'{missing_now} samples missing by the stamps (steps over 1.5 x '
-                         f'observer.sample_period = {cfg.limits.sample_period:g} s): lost '
-                         'before this node (transport, driver, an overloaded machine), or '
-                         "sample_period is not the drive's period")
-        st.message = '; '.join(parts)
-    else:
-        st.level = DiagnosticStatus.OK
-        st.message = (f'{accepted / diag_period:.0f} samples/s, certified rate '
-                      f'{cert.rate:.4g} 1/s, predicted velocity noise '
-                      f'{cfg.prediction.velocity_std:.3g} rad/s')
-    if retune[0] != 'idle':
-        st.message += '; retune in progress: the gains in use estimate until it is done'
-    st.message = f'{LEVEL_NAMES[st.level]}: {st.message}'
-    for k in ch.rx_counts:
-        ch.rx_counts[k] = 0
-    return st
-
-
-def _never_there(period, joint: str) -> bool:
-    """Return whether every JointState of the period lacked the joint (it is not there)."""
-    skips = {k: n for k, n in period.items() if k != 'accepted'}
-    return bool(skips) and set(skips) == {f'missing_joint:{joint}'}
-
-
-def _most(period) -> str:
-    skips = {k: n for k, n in period.items() if k != 'accepted'}
-    return max(skips.items(), key=lambda kv_: kv_[1])[0] if skips else '?'
+    """Return a joint's status (see :func:`diagnostics.status`); start a new period."""
+    return diagnostics.status(ch, ch.take_period(), now, node_name, diag_period, multi,
+                              retune)
 
 
 main = main_for(ObserverNode)
