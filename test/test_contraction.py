@@ -218,3 +218,42 @@ def test_disturbance_bound_is_the_steady_error_and_bounds_every_input():
     sol = solve_ivp(lambda t, e: M @ e + b * d(t), (0, 3), [0.0, 0.0], max_step=1e-3)
     assert np.max(np.abs(c @ sol.y)) <= bound.certified + 1e-9
     assert bound.certified >= bound.steady
+
+
+# a strongly non-normal Hurwitz matrix on which LAPACK's symmetric eigensolver did not
+# converge for ||exp(M t)|| at a long horizon (a fuzz of 2,050 such matrices found it)
+NON_CONVERGING = [[641.8726997085349, 1246.769098427036, 4932.5333570725725, 4877.133084001627],
+                  [2460.4295829985967, -112.2273577078277, 5760.278203473551,
+                   2120.1442572881174],
+                  [9.325029107811831, -288.08958759199464, 1801.187886671297,
+                   2286.7961504604436],
+                  [-294.88894286035816, 129.59912005245098, -2975.2266167257408,
+                   -3170.7619715974715]]
+
+
+@pytest.mark.parametrize('norm', ['spectral', 'weighted', 'lyapunov'])
+def test_the_certificate_never_fails_on_a_finite_matrix(norm):
+    """The matrix above: a certificate or a refusal with a reason, never LinAlgError."""
+    M = np.array(NON_CONVERGING)
+    assert np.max(np.linalg.eigvals(M).real) < 0
+    cert = certify(M, norm)
+    assert cert.reason and np.isfinite(cert.log_norm)
+    assert cert.peak_bound >= 1.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1))
+def test_property_strongly_non_normal_hurwitz_matrices_always_get_an_answer(seed):
+    """Random 4 x 4 Hurwitz matrices, off-diagonal entries up to 1e300 times the diagonal:
+    each norm gives a certificate or a refusal with its reason, never a LinAlgError."""
+    rng = np.random.default_rng(seed)
+    n = 4
+    U = np.triu(rng.normal(size=(n, n)), 1) * 10.0 ** rng.uniform(0, 300)
+    Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    M = Q @ (U - np.diag(10.0 ** rng.uniform(-3, 3, n))) @ Q.T
+    if not np.all(np.isfinite(M)):
+        return
+    with np.errstate(all='ignore'):
+        for norm in ('spectral', 'weighted', 'lyapunov'):
+            cert = certify(M, norm)
+            assert cert.reason

@@ -36,7 +36,7 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .linalg import balance, expm, solve_continuous_lyapunov
+from .linalg import balance, cond2, expm, norm2, solve_continuous_lyapunov
 from ..errors import FieldError
 
 EPS = float(np.finfo(float).eps)
@@ -111,7 +111,7 @@ def exp_stack(M: np.ndarray, times) -> np.ndarray:
     w, V = np.linalg.eig(M)
     try:
         Vi = np.linalg.inv(V)
-        cond = float(np.linalg.norm(V, 2) * np.linalg.norm(Vi, 2))
+        cond = float(norm2(V) * norm2(Vi))
     except np.linalg.LinAlgError:
         cond = math.inf
     if cond <= MODAL_CONDITION:
@@ -126,8 +126,25 @@ def _norms(M, times) -> np.ndarray:
     E = exp_stack(M, times)
     if not np.all(np.isfinite(E)):
         return np.full(len(E), math.inf)
-    gram = np.einsum('kji,kjl->kil', E, E)
-    return np.sqrt(np.maximum(np.linalg.eigvalsh(gram)[:, -1], 0.0))
+    # scaled to a largest entry of 1: entries near under- or overflow (a long horizon)
+    # would otherwise make the eigenvalue solver fail to converge
+    s = np.max(np.abs(E), axis=(1, 2))
+    s = np.where(s > 0, s, 1.0)
+    En = E / s[:, None, None]
+    gram = np.einsum('kji,kjl->kil', En, En)
+    try:
+        top = np.linalg.eigvalsh(gram)[:, -1]
+    except np.linalg.LinAlgError:
+        top = np.array([_largest_square(e) for e in En])
+    return s * np.sqrt(np.maximum(top, 0.0))
+
+
+def _largest_square(E: np.ndarray) -> float:
+    """Return sigma_max(E)^2, or where LAPACK does not converge its upper bound ||E||_F^2."""
+    try:
+        return float(np.linalg.svd(E, compute_uv=False)[0]) ** 2
+    except np.linalg.LinAlgError:
+        return float(np.sum(E * E))  # >= sigma_max^2: a bound that stays on the safe side
 
 
 def _bounded_marginal(M: np.ndarray, tol: float) -> bool:
@@ -166,7 +183,7 @@ def peak_factor(M, rtol: float = 1e-4, max_evaluations: int = 4000) -> Tuple[flo
         return 1.0, 0.0
     # sup_t ||exp(M t)|| is invariant under time scaling: work with M / ||M||, so that
     # matrices of any magnitude take the same path, then scale the time back.
-    scale = float(np.linalg.norm(M, 2))
+    scale = float(norm2(M))
     M1 = M / scale
     mu1 = mu / scale
     tol = 1e-9
@@ -231,7 +248,7 @@ def balancing_weights(M) -> np.ndarray:
 
 def peak_bound_of(T, w) -> float:
     """Return cond(R), R = T W^-1: the peak of ||W e(t)|| / ||W e(0)|| the norm ||T e|| allows."""
-    return float(np.linalg.cond(np.asarray(T, dtype=float) / np.asarray(w, dtype=float)))
+    return float(cond2(np.asarray(T, dtype=float) / np.asarray(w, dtype=float)))
 
 
 def lyapunov_metric(M, max_peak: float = 10.0, weights: Optional[Sequence[float]] = None,
@@ -264,7 +281,7 @@ def lyapunov_metric(M, max_peak: float = 10.0, weights: Optional[Sequence[float]
     for T in hints:
         R = np.asarray(T, dtype=float) / w  # T W^-1
         if np.all(np.isfinite(R)):
-            found.append((R, log_norm(transformed(Mw, R)), float(np.linalg.cond(R))))
+            found.append((R, log_norm(transformed(Mw, R)), float(cond2(R))))
     shifts = -alpha * (1.0 - np.geomspace(1.0, 1e-3, candidates))
     for P in _shifted_lyapunov(Mw, shifts):
         P = 0.5 * (P + P.T)
@@ -296,7 +313,7 @@ def _shifted_lyapunov(Mw: np.ndarray, shifts: np.ndarray):
     w, V = np.linalg.eig(Mw)
     try:
         Vi = np.linalg.inv(V)
-        cond = float(np.linalg.norm(V, 2) * np.linalg.norm(Vi, 2))
+        cond = float(norm2(V) * norm2(Vi))
     except np.linalg.LinAlgError:
         cond = math.inf
     with np.errstate(all='ignore'):
@@ -399,14 +416,14 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
     eig = eig[np.lexsort((eig.imag, eig.real))]
     abscissa = float(np.max(eig.real))
     peak, t_peak = peak_factor(M)
-    condT = float(np.linalg.cond(T))
+    condT = float(cond2(T))
     # the units part W of T = R W is its row-norm-free diagonal scaling
     if norm == 'lyapunov' and transform is None:
         w = balancing_weights(M) if weights is None else np.asarray(weights, dtype=float)
         condR = peak_bound_of(T, w)
     else:
         condR = 1.0 if norm != 'lyapunov' else condT
-    threshold = tol * n * float(np.linalg.norm(MT, 2))
+    threshold = tol * n * float(norm2(MT))
     contracting = mu < -threshold
     where = {'spectral': 'the spectral norm', 'weighted': 'the weighted norm ||W e||',
              'lyapunov': 'the P-norm ||e||_P'}[norm if transform is None else 'lyapunov']
@@ -421,7 +438,7 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
     elif mu < 0:
         reason = (f'not certified in {where}: log norm {mu:.6g} 1/s is negative but within '
                   f'the rounding error ({threshold:.3g} 1/s) of a matrix of norm '
-                  f'{np.linalg.norm(MT, 2):.3g}')
+                  f'{norm2(MT):.3g}')
     elif abscissa >= 0:
         reason = (f'not contracting: an eigenvalue has real part {abscissa:.6g} >= 0, the '
                   'error does not decay')
@@ -432,7 +449,7 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
     d_norm = d_bound = None
     if dt is not None:
         Phi = transformed(expm(M * dt), T)
-        d_norm = float(np.linalg.norm(Phi, 2))
+        d_norm = float(norm2(Phi))
         d_bound = math.exp(mu * dt) if mu * dt < 700 else math.inf
     return Certificate(
         matrix=M.tolist(), norm=norm if transform is None else 'lyapunov',
@@ -478,7 +495,7 @@ def disturbance_bound(M, T, b, c, rate: float) -> DisturbanceBound:
         certified = math.inf
     alpha = spectral_abscissa(M)
     if alpha < 0:
-        scale = float(np.linalg.norm(M, 2))
+        scale = float(norm2(M))
         t = np.concatenate([[0.0], np.geomspace(1e-4, 40.0 * scale / -alpha, 2000)]) / scale
         with np.errstate(all='ignore'):
             E = exp_stack(M, t) @ b

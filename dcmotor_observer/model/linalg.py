@@ -297,3 +297,40 @@ def spectral_radius(A) -> float:
     if not np.all(np.isfinite(A)):
         return math.inf
     return float(np.max(np.abs(np.linalg.eigvals(A))))
+
+
+def norm2(X) -> float:
+    """Return the spectral norm ||X||_2 (the largest singular value), for any finite X.
+
+    LAPACK's SVD can fail to converge on strongly non-normal matrices with entries near
+    under- or overflow; X is then scaled to a largest entry of 1 and, should that fail
+    too, the largest eigenvalue of X^H X is taken (accurate for the largest). X may be
+    complex (eigenvectors).
+    """
+    X = np.asarray(X)
+    X = X if np.iscomplexobj(X) else X.astype(float)
+    try:
+        return float(np.linalg.norm(X, 2))
+    except np.linalg.LinAlgError:
+        pass
+    s = float(np.max(np.abs(X))) if X.size else 0.0
+    if not s > 0 or not math.isfinite(s):
+        return s if s == 0 else math.inf
+    Xs = X / s
+    try:
+        return s * float(np.linalg.norm(Xs, 2))
+    except np.linalg.LinAlgError:
+        return s * math.sqrt(max(float(np.linalg.eigvalsh(Xs.conj().T @ Xs)[-1]), 0.0))
+
+
+def cond2(X) -> float:
+    """Return cond_2(X) = ||X||_2 ||X^-1||_2 (inf when X is singular), for any finite X."""
+    X = np.asarray(X)
+    try:
+        return float(np.linalg.cond(X))
+    except np.linalg.LinAlgError:
+        pass
+    try:
+        return norm2(X) * norm2(np.linalg.inv(X))
+    except np.linalg.LinAlgError:
+        return math.inf
