@@ -434,3 +434,70 @@ def test_property_the_velocity_factor_is_continuous_and_1_within_the_prediction(
 
 
 _SERVO = load_config(config_path('small_servo.yaml'))
+
+
+def _ctms_run(scale=None, load=None, seconds=6.0):
+    """The CTMS motor simulated (a motor value scaled, or a load the observer does not
+    know: ``scale`` = {field: factor} or {field: value} for friction), estimated."""
+    from dcmotor_observer.model.motors import make_plant
+    from dcmotor_observer.sim.simulation import run_plant
+    cfg = load_config(config_path('ctms_pm_motor.yaml'))
+    motor = replace(cfg.motor, **{k: getattr(cfg.motor, k) * f if k in ('J', 'Bv') else f
+                                  for k, f in (scale or {}).items()})
+    sc = replace(cfg.scenario(), plant=make_plant(motor))
+    if load is not None:
+        sc = replace(sc, load=load)
+    run = run_plant(sc, seconds, cfg['observer.sample_period'])
+    est = Estimator(cfg.design, cfg.limits, cfg.monitor, cfg.sensors.current_noise_std)
+    sig = {k: v for k, v in run.measured.items() if k in cfg.design.model.signals}
+    b = est.process({'t': run.t, **sig})
+    err = b.physical['velocity'] - run.true['velocity'][b.index]
+    rmse = float(np.sqrt(np.mean(err[run.t[b.index] > 1.0] ** 2)))
+    return cfg, est, b, {k: v[b.index] for k, v in sig.items()}, \
+        rmse / cfg.prediction.velocity_std
+
+
+def test_the_predicted_spread_of_the_mean_residual_matches_a_nominal_run():
+    """noise.mean_residual_std against the moving mean of a simulated run's residuals
+    (the model right, the noise as declared): the current's (white noise) within a
+    factor 1.6; the position's below 1.6 x (its quantisation error is a sawtooth in a
+    moving motor, which averages out faster than white noise of its size: the check of
+    the mean is then on the safe side)."""
+    from dcmotor_observer.model.linalg import first_order_filter
+    cfg, _, b, used, _ = _ctms_run(seconds=20.0)
+    mon = cfg.monitor
+    a = -np.expm1(-mon.sample_period / mon.window)
+    Y, _, _ = cfg.design.model.measurements(used)
+    R = Y - b.states @ cfg.design.system.C.T
+    m = first_order_filter(np.full(R.shape[1], 1 - a), a * R)
+    keep = b.t > b.t[0] + mon.settle + 5 * mon.window
+    measured = m[keep].std(axis=0)
+    (pos, cur), (pos_pred, cur_pred) = measured, mon.mean_std
+    assert cfg.design.system.output_names == ('position', 'armature_current')
+    assert cur_pred / 1.6 < cur < 1.6 * cur_pred, (measured, mon.mean_std)
+    assert pos < 1.6 * pos_pred, (measured, mon.mean_std)
+
+
+@pytest.mark.parametrize('case,scale,load', [
+    ('nominal', None, None),
+    ('coulomb friction 0.02 N*m', {'Fc_pos': 0.02, 'Fc_neg': 0.02, 'Fs': 0.02}, None),
+    ('inertia x 3', {'J': 3.0}, None), ('inertia / 3', {'J': 1 / 3}, None),
+    ('viscous friction x 10', {'Bv': 10.0}, None),
+    ('a load step of 0.01 N*m', None, 0.01)])
+def test_the_monitor_finds_every_wrong_model_that_costs_10x_the_predicted_error(
+        case, scale, load):
+    """The CTMS motor not as its file says (the issue's cases): wherever the velocity
+    error is over 10 x the noise-predicted one, the monitor reports an inconsistency
+    (the moving mean of the residuals, not only their size); none on the nominal run."""
+    from dcmotor_observer.estimation.report import inconsistency
+    from dcmotor_observer.sim.profiles import Profile
+    cfg, est, _, _, ratio = _ctms_run(scale, None if load is None else
+                                      Profile(kind='step', amplitude=load, step_time=3.0))
+    state = est.monitor.state
+    if case == 'nominal':
+        assert ratio < 3 and state.episodes == 0, (ratio, state)
+        return
+    assert ratio > 10, ratio
+    assert state.episodes >= 1, (case, ratio, state)
+    text = inconsistency(state, est.monitor.s, cfg.design.estimate_load)
+    assert 'the model does not fit the measurements' in text, text

@@ -324,6 +324,7 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
         'certificate': cert.reason,
         **noise_report(cfg),
         'monitor.max_residual_ratio': est.monitor.state.max_ratio,
+        'monitor.max_mean_residual_ratio': est.monitor.state.max_bias,
         'monitor.inconsistent_time [s]': est.monitor.state.inconsistent_time,
         **{f'monitor.run_ratio.{n}': v for n, v in zip(est.monitor.s.output_names,
                                                        est.monitor.run_ratio())},

@@ -479,6 +479,7 @@ class MonitorSettings:
     consistency_ratio: float = 1.5
     velocity_std: float = math.nan
     shares: Optional[object] = None
+    mean_std: Tuple[float, ...] = ()
 
 
 @dataclass
@@ -492,6 +493,8 @@ class MonitorState:
     max_output: str = ''
     implied_torque: float = 0.0
     last_ratio: Tuple[float, ...] = ()
+    max_bias: float = 0.0  # the largest |moving mean of a residual| / its predicted std
+    bias_output: str = ''
     window_ratio: Tuple[float, ...] = ()  # the slow average's ratio, per output
     max_window_ratio: Tuple[float, ...] = ()  # its largest value once the window filled
     optimistic_time: float = 0.0  # time with the slow ratio above consistency_ratio
@@ -517,6 +520,9 @@ class ResidualMonitor:
         self.s = settings
         m = len(settings.residual_std)
         self.sigma = np.maximum(np.asarray(settings.residual_std, dtype=float), 1e-300)
+        # the moving mean's predicted std (none given: inf, the mean is not judged)
+        self.mean_sigma = np.maximum(np.asarray(settings.mean_std, dtype=float), 1e-300) \
+            if len(settings.mean_std) == m else np.full(m, math.inf)
         self.alpha = -math.expm1(-settings.sample_period / settings.window)
         self.beta = -math.expm1(-settings.sample_period / settings.consistency_window)
         # log(1 - a) of the bias correction; a = 1 (a window below a sample period): -inf
@@ -541,7 +547,7 @@ class ResidualMonitor:
         m = len(self.sigma)
         self._ema = [0.0] * m
         self._slow = [0.0] * m  # the consistency window's average
-        self._mean = 0.0  # ema of the signed position residual
+        self._means = [0.0] * m  # ema of each signed residual (the position's: torque)
         self._count = 0
         self._start = t0
 
@@ -606,7 +612,9 @@ class ResidualMonitor:
         ema = first_order_filter(np.full(Q.shape[1], 1.0 - a), a * Q, np.asarray(self._ema))
         slow = first_order_filter(np.full(Q.shape[1], 1.0 - bb), bb * Q,
                                   np.asarray(self._slow))
-        mean = first_order_filter(1.0 - a, a * Rj[:, 0], self._mean)
+        means = first_order_filter(np.full(Q.shape[1], 1.0 - a), a * Rj, np.asarray(self._means))
+        mean = means[:, 0]
+        bias = np.abs(means) / self.mean_sigma
         count = self._count + np.arange(1, len(tj) + 1)
         ratio = np.sqrt(ema / -np.expm1(count * self._log_a)[:, None])
         slow_ratio = np.sqrt(slow / -np.expm1(count * self._log_b)[:, None])
@@ -619,25 +627,13 @@ class ResidualMonitor:
         if peak_slow is not None:
             self.state.max_window_ratio = tuple(max(a_, float(b_)) for a_, b_ in
                                                 zip(self.state.max_window_ratio, peak_slow))
-        self._ema, self._mean, self._count = ema[-1].tolist(), float(mean[-1]), int(count[-1])
+        self._ema, self._means, self._count = ema[-1].tolist(), means[-1].tolist(), \
+            int(count[-1])
         self._slow = slow[-1].tolist()
-        above = np.max(ratio, axis=1) > self.s.ratio
-        # run starts: a carried run continues at the block start
-        run_start = self._above_since
-        if first > 0:
-            run_start = None
-        starts = above & ~np.concatenate([[run_start is not None], above[:-1]])
-        run_id = np.cumsum(starts)
-        anchor = np.concatenate([[run_start if run_start is not None else np.nan],
-                                 tj[starts]])
-        start_t = anchor[run_id]
-        qualifies = above & (tj - start_t >= self.s.min_duration)
-        carried_flag = self._flagged and first == 0 and run_start is not None
-        first_q = qualifies & ~np.concatenate([[False], qualifies[:-1]])
-        newly = first_q.copy()
-        if carried_flag and len(newly) and above[0]:
-            newly[0] = False  # that run was counted already
         peak = np.max(ratio, axis=1)
+        bias_peak = np.max(bias, axis=1)
+        newly, qualifies = self._episodes(tj, (peak > self.s.ratio) |
+                                          (bias_peak > self.s.ratio), first)
         k = int(np.argmax(peak))
         q_idx = np.flatnonzero(qualifies)
         self._record(ratio[-1], float(peak[k]), int(np.argmax(ratio[k])), int(newly.sum()),
@@ -645,11 +641,36 @@ class ResidualMonitor:
                      float(np.sum(dtj[qualifies])),
                      self.s.torque_per_residual * float(mean[q_idx[-1]]) if len(q_idx)
                      else None)
+        kb = int(np.argmax(bias_peak))
+        for st in (self.state, self.period):
+            if bias_peak[kb] > st.max_bias:
+                st.max_bias = float(bias_peak[kb])
+                st.bias_output = self.s.output_names[int(np.argmax(bias[kb]))]
+
+    def _episodes(self, tj: np.ndarray, above: np.ndarray, first: int):
+        """Return (newly, qualifies) per sample: an episode starts, the time counts.
+
+        ``above``: the sample's ratio or mean is over the threshold; a run of such
+        samples qualifies once it has lasted min_duration (a run carried from the last
+        block continues when the block starts judged, ``first`` == 0).
+        """
+        run_start = self._above_since if first == 0 else None
+        starts = above & ~np.concatenate([[run_start is not None], above[:-1]])
+        run_id = np.cumsum(starts)
+        anchor = np.concatenate([[run_start if run_start is not None else np.nan],
+                                 tj[starts]])
+        start_t = anchor[run_id]
+        qualifies = above & (tj - start_t >= self.s.min_duration)
+        carried_flag = self._flagged and first == 0 and run_start is not None
+        newly = qualifies & ~np.concatenate([[False], qualifies[:-1]])
+        if carried_flag and len(newly) and above[0]:
+            newly[0] = False  # that run was counted already
         if above[-1]:
             self._above_since = float(start_t[-1])
             self._flagged = bool(qualifies[-1]) or carried_flag
         else:
             self._above_since, self._flagged = None, False
+        return newly, qualifies
 
 
 # --------------------------------------------------------------------------- estimator

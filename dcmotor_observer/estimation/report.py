@@ -169,8 +169,15 @@ def inconsistency(state: MonitorState, settings: MonitorSettings, estimate_load:
     """
     if not state.episodes:
         return None
-    text = (f'{state.max_output} residual up to {state.max_ratio:.3g} x its noise-predicted '
-            f'value, above {settings.ratio:g} x for {state.inconsistent_time:.3g} s '
+    found = []
+    if state.max_ratio > settings.ratio or state.max_bias <= settings.ratio:
+        found.append(f'{state.max_output} residual up to {state.max_ratio:.3g} x its '
+                     'noise-predicted value')
+    if state.max_bias > settings.ratio:
+        found.append(f'the mean {state.bias_output} residual up to {state.max_bias:.3g} x '
+                     'the spread the noise gives it (a bias)')
+    text = (f'{" and ".join(found)}, above {settings.ratio:g} x for '
+            f'{state.inconsistent_time:.3g} s '
             f'({state.episodes} episode{"s" if state.episodes > 1 else ""}'
             + (f', first at t = {state.first_time:.3f} s' if state.first_time is not None else '')
             + ')')

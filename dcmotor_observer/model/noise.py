@@ -197,6 +197,47 @@ def predict(system, G: np.ndarray, dt: float, noise: NoiseInputs,
     return Prediction(state, resid, velocity_index, finite)
 
 
+def mean_residual_std(system, G: np.ndarray, dt: float, noise: NoiseInputs,
+                      alpha: float) -> np.ndarray:
+    """Return the stationary std of each output's moving mean of residuals (m).
+
+    The mean is m_k = (1 - alpha) m_(k-1) + alpha r_k, r_k = C z_k + D w_k the residual of
+    the sampled observer (z_k = Phi z_(k-1) + H w_k + q_k, see :func:`predict`): the
+    state [z; m] is linear in the noise, so its covariance solves one discrete Lyapunov
+    equation. Residuals of an observer are correlated from sample to sample; this is the
+    spread their mean really has, not r's std / sqrt(samples). Infinite where the
+    prediction is.
+    """
+    G = np.asarray(G, dtype=float)
+    n, m = system.n, system.m
+    try:
+        with np.errstate(all='ignore'):
+            f = _forward(system, G, dt, noise)
+    except (np.linalg.LinAlgError, ValueError):
+        f = None
+    if f is None:
+        return np.full(m, math.inf)
+    C = system.C
+    r = f.V.shape[0] - m
+    S = np.hstack([np.eye(m), np.zeros((m, r))])
+    D = S - C @ f.GcN
+    A = np.zeros((n + m, n + m))
+    A[:n, :n] = f.Phi
+    A[n:, :n] = alpha * C @ f.Phi
+    A[n:, n:] = (1.0 - alpha) * np.eye(m)
+    B = np.vstack([f.H, alpha * (C @ f.H + D)])
+    Qd = f.F[n:, n:].T @ f.F[:n, n:]
+    L = np.vstack([np.eye(n), alpha * C])
+    Q = B @ f.V @ B.T + L @ (0.5 * (Qd + Qd.T)) @ L.T
+    try:
+        with np.errstate(all='ignore'):
+            P = _scaled_lyapunov(A, Q)
+    except (np.linalg.LinAlgError, ValueError):
+        return np.full(m, math.inf)
+    out = np.sqrt(np.maximum(np.diag(P)[n:], 0.0))
+    return out if np.all(np.isfinite(out)) else np.full(m, math.inf)
+
+
 def variance_gradient(system, G: np.ndarray, dt: float, noise: NoiseInputs,
                       index: int) -> Tuple[float, np.ndarray]:
     """Return the predicted error variance of state ``index`` and its gradient in G.

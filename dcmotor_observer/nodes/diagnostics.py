@@ -87,6 +87,7 @@ def values(ch, p: Period, now: float, diag_period: float, retune: Tuple[str, str
     for out_name, r in zip(mon.s.output_names, p.monitor.last_ratio):
         out.append(kv(f'monitor.residual_ratio.{out_name}', r))
     out.append(kv('monitor.max_residual_ratio_last_period', p.monitor.max_ratio))
+    out.append(kv('monitor.max_mean_residual_ratio_last_period', p.monitor.max_bias))
     out.append(kv('monitor.inconsistent_time [s]', mon.state.inconsistent_time))
     for out_name, r, w in zip(mon.s.output_names, mon.run_ratio(), mon.state.window_ratio):
         out.append(kv(f'monitor.run_ratio.{out_name}', r))

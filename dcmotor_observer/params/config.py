@@ -40,7 +40,7 @@ from ..estimation.estimator import Limits, MonitorSettings
 from ..estimation.stream import SampleStream
 from ..model.design import ObserverDesign
 from ..model.motors import make_observer_model, make_plant, MotorParameters
-from ..model.noise import inputs_for, predict, Prediction, shares
+from ..model.noise import inputs_for, mean_residual_std, predict, Prediction, shares
 from ..model.tuning import auto_tune, closed_form_gains, max_rate_tune
 from ..sim.profiles import Profile
 from ..sim.simulation import Disturbance, Drive, ModelNoise, Scenario, SensorModel
@@ -243,8 +243,12 @@ def design_from(values: Dict[str, Any], motor: MotorParameters, sensors: SensorM
 
 
 def monitor_from(values: Dict[str, Any], design: ObserverDesign,
-                 prediction: Prediction, source_shares=None) -> MonitorSettings:
+                 prediction: Prediction, source_shares=None,
+                 mean_std: Optional[np.ndarray] = None) -> MonitorSettings:
     """Return the residual monitor's settings for a design and its noise prediction.
+
+    ``mean_std``: the predicted std of each output's moving mean of residuals
+    (:func:`~dcmotor_observer.model.noise.mean_residual_std`; None: no check of the mean).
 
     The settle time after a new estimate is 5 time constants of the slowest eigenvalue,
     within [5 sample periods, 10 windows]. The implied torque per mean position residual
@@ -271,7 +275,9 @@ def monitor_from(values: Dict[str, Any], design: ObserverDesign,
                            settle=settle, torque_per_residual=per,
                            consistency_window=values['monitor.consistency_window'],
                            consistency_ratio=values['monitor.consistency_ratio'],
-                           velocity_std=prediction.velocity_std, shares=source_shares)
+                           velocity_std=prediction.velocity_std, shares=source_shares,
+                           mean_std=() if mean_std is None else
+                           tuple(float(x) for x in mean_std))
 
 
 @dataclass(frozen=True)
@@ -358,9 +364,11 @@ def build(params: Dict[str, Any], observer: bool = True, strict: bool = True) ->
     noise_in = inputs_for(design, sensors, noise)
     dt = values['observer.sample_period']
     prediction = predict(design.system, design.G, dt, noise_in, design.model.velocity_index)
+    alpha = -math.expm1(-dt / values['monitor.window'])
     monitor = monitor_from(values, design, prediction,
                            shares(design.system, design.G, dt, noise_in,
-                                  design.model.velocity_index))
+                                  design.model.velocity_index),
+                           mean_residual_std(design.system, design.G, dt, noise_in, alpha))
     return Config(values, motor, sensors, noise, limits, design, prediction, monitor,
                   tuple(warnings))
 
