@@ -594,3 +594,38 @@ def test_a_looping_player_resets_the_observer(ros, tmp_path):
     assert obs.published > 300
     for n in (obs, player):
         n.destroy_node()
+
+
+def test_a_wrong_model_is_reported_live(ros):
+    """CTMS, simulator and observer in one executor: nominal, the diagnostics report no
+    inconsistency; the simulated motor's inertia doubled at runtime (the observer's file
+    unchanged), the velocity error grows far beyond the prediction and the diagnostics
+    go to WARN saying the model does not fit the measurements."""
+    sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    lis = Listener()
+    for n in (sim, obs, lis):
+        ros.add_node(n)
+
+    def found():
+        return [d for d in lis.diags if 'velocity observer' in d.name and
+                'does not fit the measurements' in d.message]
+    assert spin_until(ros, lambda: obs.estimator.accepted > 3000, 30.0)
+    obs.publish_diagnostics()
+    spin_for(ros, 0.2)
+    predicted = obs.channels[obs.joints[0]].cfg.prediction.velocity_std
+    _, err = lis.matched_error()
+    assert np.sqrt(np.mean(err[-1000:] ** 2)) < 10 * predicted
+    assert lis.diags and not found(), [d.message for d in lis.diags]
+    inertia = sim.get_parameter('motor.inertia').value
+    assert sim.set_parameters([Parameter('motor.inertia', value=2 * inertia)])[0].successful
+    start = obs.estimator.accepted
+    assert spin_until(ros, lambda: obs.estimator.accepted > start + 3000, 30.0)
+    obs.publish_diagnostics()
+    spin_for(ros, 0.2)
+    _, err = lis.matched_error()
+    assert np.sqrt(np.mean(err[-1000:] ** 2)) > 10 * predicted
+    assert found(), [d.message for d in lis.diags[-3:]]
+    assert found()[-1].level == DiagnosticStatus.WARN
+    for n in (sim, obs, lis):
+        n.destroy_node()

@@ -58,6 +58,7 @@ from ..model.linalg import first_order_filter
 CLOCKS = ('stamps', 'regular')
 GATE_WINDOW = 7  # values in the outlier gate's median
 GATE_MIN = 3  # the gate needs at least this many
+BIAS_Z = 4.0  # the implied torque's significance that counts (stds of its noise spread)
 MONITOR_QUEUE = 256  # accepted samples the monitor takes at once (Estimator.monitor)
 
 
@@ -480,6 +481,8 @@ class MonitorSettings:
     velocity_std: float = math.nan
     shares: Optional[object] = None
     mean_std: Tuple[float, ...] = ()
+    torque_signature: Tuple[float, ...] = ()
+    velocity_per_torque: float = 0.0
 
 
 @dataclass
@@ -493,8 +496,9 @@ class MonitorState:
     max_output: str = ''
     implied_torque: float = 0.0
     last_ratio: Tuple[float, ...] = ()
-    max_bias: float = 0.0  # the largest |moving mean of a residual| / its predicted std
-    bias_output: str = ''
+    max_bias: float = 0.0  # the largest |torque the residuals' means imply| / its spread
+    bias_torque: float = 0.0  # [N*m] that torque
+    bias_velocity: float = 0.0  # [rad/s] the velocity error it leaves
     window_ratio: Tuple[float, ...] = ()  # the slow average's ratio, per output
     max_window_ratio: Tuple[float, ...] = ()  # its largest value once the window filled
     optimistic_time: float = 0.0  # time with the slow ratio above consistency_ratio
@@ -509,10 +513,19 @@ class ResidualMonitor:
 
     Per output j, with q = (r_j / residual_std_j)^2: ema <- ema + a (q - ema), a = 1 -
     exp(-sample_period / window), started when the settle time after a new estimate is
-    over, bias-corrected (ema / (1 - (1 - a)^count)); the ratio is sqrt of that. A sample
-    is above when the largest ratio exceeds ``ratio``; a run of samples above that lasts
-    ``min_duration`` is an episode, and its time from then on counts as inconsistent.
-    The mean position residual also gives the implied unmodelled torque.
+    over, bias-corrected (ema / (1 - (1 - a)^count)); the ratio is sqrt of that.
+
+    A residual can also be wrong in its mean while its size stays within the noise (a
+    high-gain observer turns an unmodelled torque into a small steady residual and a
+    large velocity error): the same average of the signed residuals gives the torque
+    they imply (least squares on the residual a constant torque leaves,
+    ``torque_signature``, weighted by each mean's predicted spread ``mean_std``), which
+    counts when it is over :data:`BIAS_Z` of its spread and leaves a velocity error over
+    ``ratio`` x the predicted one.
+
+    A sample is above when the largest ratio exceeds ``ratio`` or the torque counts; a
+    run of samples above that lasts ``min_duration`` is an episode, and its time from
+    then on counts as inconsistent.
     """
 
     def __init__(self, settings: MonitorSettings):
@@ -523,6 +536,19 @@ class ResidualMonitor:
         # the moving mean's predicted std (none given: inf, the mean is not judged)
         self.mean_sigma = np.maximum(np.asarray(settings.mean_std, dtype=float), 1e-300) \
             if len(settings.mean_std) == m else np.full(m, math.inf)
+        # the torque the means imply: least squares over the outputs, each weighted by
+        # its spread (a matched filter for the torque's signature k: r = k d)
+        k = np.asarray(settings.torque_signature, dtype=float) \
+            if len(settings.torque_signature) == m else np.zeros(m)
+        w = k / self.mean_sigma ** 2
+        info = float(k @ w)
+        self.torque_weights = w / info if info > 0 and math.isfinite(info) else np.zeros(m)
+        self.torque_std = 1.0 / math.sqrt(info) if info > 0 and math.isfinite(info) \
+            else math.inf
+        # it counts when the velocity error it leaves is over `ratio` x the predicted one
+        vp = abs(settings.velocity_per_torque)
+        self.torque_floor = settings.ratio * settings.velocity_std / vp if vp > 0 and \
+            math.isfinite(settings.velocity_std) else math.inf
         self.alpha = -math.expm1(-settings.sample_period / settings.window)
         self.beta = -math.expm1(-settings.sample_period / settings.consistency_window)
         # log(1 - a) of the bias correction; a = 1 (a window below a sample period): -inf
@@ -614,7 +640,9 @@ class ResidualMonitor:
                                   np.asarray(self._slow))
         means = first_order_filter(np.full(Q.shape[1], 1.0 - a), a * Rj, np.asarray(self._means))
         mean = means[:, 0]
-        bias = np.abs(means) / self.mean_sigma
+        torque = means @ self.torque_weights
+        bias = np.abs(torque) / self.torque_std
+        bias[np.abs(torque) <= self.torque_floor] = 0.0  # within what the velocity can take
         count = self._count + np.arange(1, len(tj) + 1)
         ratio = np.sqrt(ema / -np.expm1(count * self._log_a)[:, None])
         slow_ratio = np.sqrt(slow / -np.expm1(count * self._log_b)[:, None])
@@ -631,9 +659,9 @@ class ResidualMonitor:
             int(count[-1])
         self._slow = slow[-1].tolist()
         peak = np.max(ratio, axis=1)
-        bias_peak = np.max(bias, axis=1)
+        bias_peak = bias
         newly, qualifies = self._episodes(tj, (peak > self.s.ratio) |
-                                          (bias_peak > self.s.ratio), first)
+                                          (bias_peak > BIAS_Z), first)
         k = int(np.argmax(peak))
         q_idx = np.flatnonzero(qualifies)
         self._record(ratio[-1], float(peak[k]), int(np.argmax(ratio[k])), int(newly.sum()),
@@ -641,11 +669,11 @@ class ResidualMonitor:
                      float(np.sum(dtj[qualifies])),
                      self.s.torque_per_residual * float(mean[q_idx[-1]]) if len(q_idx)
                      else None)
-        kb = int(np.argmax(bias_peak))
+        kb = int(np.argmax(bias))
         for st in (self.state, self.period):
-            if bias_peak[kb] > st.max_bias:
-                st.max_bias = float(bias_peak[kb])
-                st.bias_output = self.s.output_names[int(np.argmax(bias[kb]))]
+            if bias[kb] > st.max_bias:
+                st.max_bias, st.bias_torque = float(bias[kb]), float(torque[kb])
+                st.bias_velocity = abs(float(torque[kb]) * self.s.velocity_per_torque)
 
     def _episodes(self, tj: np.ndarray, above: np.ndarray, first: int):
         """Return (newly, qualifies) per sample: an episode starts, the time counts.

@@ -28,7 +28,7 @@ from collections import Counter
 import math
 from typing import Dict, List, Mapping, Optional, Sequence
 
-from .estimator import MonitorSettings, MonitorState
+from .estimator import BIAS_Z, MonitorSettings, MonitorState
 from ..model.contraction import Certificate
 
 
@@ -170,12 +170,14 @@ def inconsistency(state: MonitorState, settings: MonitorSettings, estimate_load:
     if not state.episodes:
         return None
     found = []
-    if state.max_ratio > settings.ratio or state.max_bias <= settings.ratio:
+    if state.max_ratio > settings.ratio or state.max_bias <= BIAS_Z:
         found.append(f'{state.max_output} residual up to {state.max_ratio:.3g} x its '
                      'noise-predicted value')
-    if state.max_bias > settings.ratio:
-        found.append(f'the mean {state.bias_output} residual up to {state.max_bias:.3g} x '
-                     'the spread the noise gives it (a bias)')
+    if state.max_bias > BIAS_Z:
+        found.append(f'a steady bias of the residuals as from an unmodelled torque of '
+                     f'about {state.bias_torque:.3g} N*m ({state.max_bias:.3g} x the spread '
+                     'the noise gives it; it leaves a velocity error of about '
+                     f'{state.bias_velocity:.3g} rad/s)')
     text = (f'{" and ".join(found)}, above {settings.ratio:g} x for '
             f'{state.inconsistent_time:.3g} s '
             f'({state.episodes} episode{"s" if state.episodes > 1 else ""}'
