@@ -17,6 +17,7 @@
 from dataclasses import replace
 import math
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from scipy.linalg import solve_discrete_are
@@ -197,3 +198,29 @@ def test_a_refusal_of_auto_names_the_cause_and_a_change_that_works(change, says,
     with pytest.raises(ValueError) as e:
         build(values)
     assert says in str(e.value) and never not in str(e.value), str(e.value)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5),
+       st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), st.sampled_from([1e-3, 2e-4, 5e-3]),
+       st.sampled_from(['full', 'current_fed', 'current_filtered']))
+def test_property_auto_keeps_every_eigenvalue_within_pi_over_dt(r, lt, k, j, b, dt, model):
+    """Random armature motors (the CTMS file's values, each scaled by 10^-1.5..10^1.5),
+    sample periods and models: auto's gains put every eigenvalue of A - GC within pi/dt
+    (docs/tuning.md), or it refuses with a reason naming the parameter."""
+    cfg = load_config(config_path('ctms_pm_motor.yaml'))
+    v = dict(cfg.values)
+    for name, e in (('motor.armature_resistance', r), ('motor.armature_inductance', lt),
+                    ('motor.torque_constant', k), ('motor.inertia', j),
+                    ('motor.viscous_friction', b)):
+        v[name] = v[name] * 10.0 ** e
+    v.update({'observer.tuning': 'auto', 'observer.model': model,
+              'observer.certificate_norm': 'lyapunov', 'observer.sample_period': dt,
+              'observer.gains': [], 'observer.gain_matrix': []})
+    try:
+        design = build(v, strict=False).design
+    except ValueError as e:
+        assert 'observer.' in str(e) or 'motor.' in str(e) or 'sensors.' in str(e), str(e)
+        return
+    peak = float(np.max(np.abs(np.linalg.eigvals(design.error_matrix))))
+    assert peak <= math.pi / dt * (1 + 1e-9), (peak * dt / math.pi, model, dt)

@@ -59,6 +59,14 @@ def _matrix_lines(name: str, M) -> List[str]:
     return lines
 
 
+# what the certificate means for sampled data when the injection g(y, u) is nonlinear
+SAMPLED_NONLINEAR = (
+    'the injection g(y, u) is nonlinear and taken linear between samples: the '
+    'certificate is the continuous-time one, met as the spacing shrinks (measured on '
+    'series_chiasson_mehta.yaml: to 0.1 s spacing the error norm never grew; at 0.2 s it '
+    'reached 1.25 x its start); linear models step exactly at any spacing')
+
+
 def certificate_fields(cert) -> dict:
     """Return the JSON fields shared by ``tune`` and ``analyze``."""
     d = cert.to_dict()
@@ -95,6 +103,8 @@ def print_certificate(fields: dict, out=sys.stdout) -> None:
         rows.append(('discrete step', f'dt = {_fmt(fields["dt"])} s: ||Phi|| = '
                                       f'{_fmt(fields["discrete_norm"])} <= exp(mu dt) = '
                                       f'{_fmt(fields["discrete_bound"])}'))
+    if fields.get('sampled_data'):
+        rows.append(('sampled data', fields['sampled_data']))
     for c in fields.get('conditions', []):
         rows.append(('condition', c))
     for key in ('predicted_velocity_noise_std [rad/s]', 'disturbance_bound'):
@@ -191,6 +201,8 @@ def _tune_one(cfg, args) -> int:
     fields.update(noise_report(cfg))
     fields.update(disturbance_report(cfg, cert))
     fields['warnings'] = list(cfg.warnings)
+    if not getattr(s.g_columns, 'is_zero', False):
+        fields['sampled_data'] = SAMPLED_NONLINEAR
     _emit(fields, args.json, print_certificate)
     return 0 if cert.contracting or cfg['observer.allow_non_contracting'] else 1
 
