@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from conftest import config_path
-from dcmotor_observer.estimation.estimator import Estimator, Limits, missing_samples, \
-    MonitorSettings
+from dcmotor_observer.estimation.estimator import Estimator, Limits, missing_samples
+from dcmotor_observer.estimation.monitor import MonitorSettings
 from dcmotor_observer.estimation.stream import SampleAssembler
 from dcmotor_observer.model.design import ObserverDesign
 from dcmotor_observer.model.motors import make_observer_model, MotorParameters
@@ -304,7 +304,7 @@ def _monitor(sigma=(1e-3,), ratio=3.0, **kw):
 def test_property_the_monitor_gives_the_same_cut_anywhere(n, chunks, level, data):
     """Residuals of random size, one sample at a time or cut into random blocks: the same
     episodes, times, ratios."""
-    from dcmotor_observer.estimation.estimator import ResidualMonitor
+    from dcmotor_observer.estimation.monitor import ResidualMonitor
     rng = np.random.default_rng(data.draw(st.integers(0, 2 ** 31)))
     t = np.arange(n) * 1e-3
     r = rng.normal(0, 1e-3, size=n) * (1 + level * (np.sin(t * 40) > 0.3))
@@ -328,7 +328,7 @@ def test_property_the_monitor_gives_the_same_cut_anywhere(n, chunks, level, data
 def test_a_monitor_window_below_a_sample_period_still_judges_every_sample():
     """window << sample period: each average is the last sample alone (a = 1), one way
     or the other, never a math domain error."""
-    from dcmotor_observer.estimation.estimator import ResidualMonitor
+    from dcmotor_observer.estimation.monitor import ResidualMonitor
     s = MonitorSettings(residual_std=(1e-3,), output_names=('position',), window=1e-300,
                         ratio=3.0, min_duration=0.002, sample_period=1e-3, settle=0.0,
                         consistency_window=1e-300)

@@ -232,8 +232,9 @@ def test_the_demo_of_the_sensorless_field_motor_matches_every_estimate(ros, tmp_
 
 def test_replay_without_a_config_says_which_it_used_and_warns_when_it_does_not_fit(
         tmp_path):
-    """A CTMS bag without a stored parameter file, replayed with the series motor's file:
-    the summary names the file and the monitor says the model does not fit."""
+    """A CTMS bag without a stored parameter file: replay without --config refuses, saying
+    why and what to give; replayed with the series motor's file, the summary names the
+    file and the monitor says the model does not fit."""
     from dcmotor_observer.commands.record import record
     from dcmotor_observer.commands.replay import replay
     from dcmotor_observer.io.bag import BagReader, BagWriter
@@ -243,8 +244,8 @@ def test_replay_without_a_config_says_which_it_used_and_warns_when_it_does_not_f
     with BagWriter(bare) as w:
         for m in BagReader(bag).messages():
             w.write_raw(m.topic, m.msgtype, m.data, m.log_time)
-    s = replay(bare, str(tmp_path / 'o1'), plots=False, progress=False)
-    assert 'the shipped default' in s['config']
+    with pytest.raises(ValueError, match='the bag stores no parameter file .* --config'):
+        replay(bare, str(tmp_path / 'o1'), plots=False, progress=False)
     s = replay(bare, str(tmp_path / 'o2'), config_path('series_chiasson_mehta.yaml'),
                plots=False, progress=False)
     assert s['config'].endswith('series_chiasson_mehta.yaml')

@@ -41,12 +41,13 @@ READ_MESSAGES = 100_000  # messages per ColumnBlock read
 DEFAULT_CONFIG = 'ctms_pm_motor.yaml'
 
 
-def params_for(reader: BagReader, config: Optional[str], node: str
+def params_for(reader: BagReader, config: Optional[str], node: str, guess: bool = False
                ) -> Tuple[Dict[str, object], str]:
     """Return the parameters to run (flat, as read from the file) and where they came from.
 
-    The --config file; else the parameter file stored in the bag; else the shipped
-    default, with a warning that it is a guess.
+    The --config file; else the parameter file stored in the bag; else, with ``guess``
+    (identify's seed, which it then fits), the shipped default, said to be a guess; else
+    an error: an observer run with another motor's file estimates nothing of this one.
     """
     if config is not None:
         path = config_file(config)
@@ -55,6 +56,11 @@ def params_for(reader: BagReader, config: Optional[str], node: str
         return (paramfile.load_text(reader.report.custom_data[CONFIG_KEY], node,
                                     'the parameter file stored in the bag'),
                 'the parameter file stored in the bag')
+    if not guess:
+        raise ValueError('the bag stores no parameter file (record stores one; ros2 bag '
+                         'record, and ros2 bag convert of a recorded bag, do not) and no '
+                         "--config was given: give the motor's parameter file with --config "
+                         '(identify writes one from a recording)')
     path = config_file(DEFAULT_CONFIG)
     return paramfile.load(path, node), (f'{path} (the shipped default: the bag stores no '
                                         'parameter file and no --config was given)')
@@ -67,9 +73,12 @@ def joints_for(reader: BagReader, config: Optional[str], node: str) -> Tuple[str
 
 
 def config_for(reader: BagReader, config: Optional[str], node: str,
-               joint: Optional[str] = None) -> Tuple[Config, str]:
-    """Return the configuration to run (of ``joint``, for a many-joint file) and its origin."""
-    params, used = params_for(reader, config, node)
+               joint: Optional[str] = None, guess: bool = False) -> Tuple[Config, str]:
+    """Return the configuration to run (of ``joint``, for a many-joint file) and its origin.
+
+    ``guess``: see :func:`params_for`.
+    """
+    params, used = params_for(reader, config, node, guess)
     try:
         return config_of(params, joint), used
     except ValueError as e:
@@ -376,7 +385,7 @@ def read_samples(bag: str, config: Optional[str] = None, node: str = 'observer',
     """
     reader = BagReader(bag)
     reader.topics()
-    cfg, used = config_for(reader, config, node, joint)
+    cfg, used = config_for(reader, config, node, joint, guess=True)
     if observer_model is not None and observer_model != cfg['observer.model']:
         from ..params.config import build
         values = dict(cfg.values)

@@ -127,7 +127,7 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
         raise ValueError(f'--model full: the bag has no armature_voltage topic (it has '
                          f'{", ".join(sorted(types)) or "no topics"}); use --model '
                          'current_filtered')
-    params, used = params_for(reader, config, node)
+    params, used = params_for(reader, config, node, guess=True)
     multi = is_multi(params)
     if multi:
         joints: List[Optional[str]] = [joint] if joint is not None else list(joints_of(params))

@@ -323,13 +323,7 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
         **summary.errors(),
         'certificate': cert.reason,
         **noise_report(cfg),
-        'monitor.max_residual_ratio': est.monitor.state.max_ratio,
-        'monitor.max_mean_residual_ratio': est.monitor.state.max_bias,
-        'monitor.inconsistent_time [s]': est.monitor.state.inconsistent_time,
-        **{f'monitor.run_ratio.{n}': v for n, v in zip(est.monitor.s.output_names,
-                                                       est.monitor.run_ratio())},
-        **{f'monitor.max_window_ratio.{n}': v for n, v in zip(
-            est.monitor.s.output_names, est.monitor.state.max_window_ratio)},
+        **_monitor_summary(est.monitor),
         **disturbance_report(cfg, cert),
         'warnings': warnings, 'elapsed [s]': elapsed,
         'samples_per_s': summary.n / elapsed if elapsed > 0 else None,
@@ -341,6 +335,17 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
     if plots:
         s['plot'] = _plot(out, summary.plot, cfg.motor.kind)
     return s
+
+
+def _monitor_summary(mon) -> dict:
+    """Return what the residual monitor saw over the run, for the summary."""
+    return {'monitor.max_residual_ratio': mon.state.max_ratio,
+            'monitor.max_mean_residual_ratio': mon.state.max_bias,
+            'monitor.inconsistent_time [s]': mon.state.inconsistent_time,
+            **{f'monitor.run_ratio.{n}': v for n, v in zip(mon.s.output_names,
+                                                           mon.run_ratio())},
+            **{f'monitor.max_window_ratio.{n}': v for n, v in zip(
+                mon.s.output_names, mon.state.max_window_ratio)}}
 
 
 def _plot(out: str, plot: Dict[str, list], motor: str) -> str:

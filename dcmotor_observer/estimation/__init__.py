@@ -15,9 +15,9 @@
 
 """From samples to estimates, written once for the live node and the replay.
 
-The checks, the time policy, the outlier gate, the residual monitor
-(:mod:`.estimator`), the assembly of samples from messages (:mod:`.stream`) and the
+The checks, the time policy, the outlier gate (:mod:`.estimator`), the residual monitor
+(:mod:`.monitor`), the assembly of samples from messages (:mod:`.stream`) and the
 findings in words (:mod:`.report`). Layer 1: imports :mod:`dcmotor_observer.model`.
 """
 
-__all__ = ['estimator', 'stream', 'report']
+__all__ = ['estimator', 'monitor', 'report', 'stream']

@@ -28,7 +28,7 @@ from collections import Counter
 import math
 from typing import Dict, List, Mapping, Optional, Sequence
 
-from .estimator import BIAS_Z, MonitorSettings, MonitorState
+from .monitor import BIAS_Z, MonitorSettings, MonitorState
 from ..model.contraction import Certificate
 
 

@@ -38,7 +38,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .estimator import Estimator, Limits, MonitorSettings
+from .estimator import Estimator, Limits
+from .monitor import MonitorSettings
 from ..model.design import ObserverDesign
 
 NS = 1_000_000_000

@@ -34,7 +34,7 @@ from typing import Counter, Dict, List, Optional, Tuple
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from .conversions import certificate_values, kv, LEVEL_NAMES, values_of
-from ..estimation.estimator import MonitorState
+from ..estimation.monitor import MonitorState
 from ..estimation.report import inconsistency, optimism
 from ..estimation.stream import JOINT_TOPIC
 

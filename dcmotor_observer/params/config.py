@@ -36,7 +36,8 @@ from . import paramfile
 from .joints import is_multi, joint_values, joints_of
 from .schema import PARAMETER_OF, SCHEMA
 from ..errors import FieldError
-from ..estimation.estimator import Limits, MonitorSettings
+from ..estimation.estimator import Limits
+from ..estimation.monitor import MonitorSettings
 from ..estimation.stream import SampleStream
 from ..model.design import ObserverDesign
 from ..model.motors import make_observer_model, make_plant, MotorParameters
