@@ -194,3 +194,31 @@ def test_unsorted_messages_are_replayed_in_log_time_order(tmp_path):
     assert any('before the previous one' in w for w in s['warnings'])
     assert s['skipped'] == {}
     assert s['samples_estimated'] == 10
+
+
+def test_a_sqlite3_bag_replays_as_its_mcap_twin(bag, tmp_path):
+    """The recorded bag's messages (bytes, log times, the stored parameter file) written
+    into a sqlite3 rosbag2 bag by rosbags: replay reads it, without --config, and gives
+    the same estimates as from the MCAP bag; the report says how it was read."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    from dcmotor_observer.io.bag import CONFIG_KEY
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    ours = BagReader(bag)
+    other = tmp_path / 'as_sqlite3'
+    with Writer(other, version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
+        w.set_custom_data(CONFIG_KEY, ours.report.custom_data[CONFIG_KEY])
+        conns = {}
+        for m in ours.messages():
+            if m.topic not in conns:
+                conns[m.topic] = w.add_connection(m.topic, m.msgtype, typestore=ts)
+            w.write(conns[m.topic], m.log_time, bytes(m.data))
+    assert list(other.glob('*.db3'))
+    reader = BagReader(str(other))
+    assert reader.report.storage.startswith('sqlite3:')
+    a = replay(bag, str(tmp_path / 'a'), plots=False, progress=False)
+    b = replay(str(other), str(tmp_path / 'b'), plots=False, progress=False)
+    assert b['config'] == 'the parameter file stored in the bag'
+    assert a['samples_estimated'] == b['samples_estimated'] > 1000
+    ea, eb = _replay_csv(str(tmp_path / 'a')), _replay_csv(str(tmp_path / 'b'))
+    assert ea.keys() == eb.keys() and max(abs(ea[k] - eb[k]) for k in ea) == 0.0

@@ -37,7 +37,7 @@ from dcmotor_observer.io.cdr import float64_message, float64_value, JointStateRe
 
 SECONDS = 6.0
 CASES = ('clean', 'nan', 'lost', 'jitter', 'wrapped', 'reversed', 'dead', 'text', 'empty',
-         'cut')
+         'cut', 'sqlite3', 'bare')  # bare: the stored parameter file dropped (a convert)
 
 
 def _damage(src: str, dst: str, case: str) -> None:
@@ -49,9 +49,12 @@ def _damage(src: str, dst: str, case: str) -> None:
         with open(dst + '.mcap', 'wb') as f:
             f.write({'text': b'this is not a bag\n', 'empty': b'', 'cut': data[:3000]}[case])
         return
+    if case == 'sqlite3':
+        _as_sqlite3(src, dst)
+        return
     reader, first = JointStateReader(), []
     bag = BagReader(src)
-    with BagWriter(dst, bag.report.custom_data) as w:
+    with BagWriter(dst, {} if case == 'bare' else bag.report.custom_data) as w:
         for m in BagReader(src).messages():
             data = m.data
             if m.topic == '/armature_current':
@@ -74,6 +77,22 @@ def _damage(src: str, dst: str, case: str) -> None:
                 data = JointStateWriter(names, len(pos), len(vel), len(eff)).write(
                     ns, pos, vel, eff)
             w.write_raw(m.topic, m.msgtype, data, m.log_time)
+
+
+def _as_sqlite3(src: str, dst: str) -> None:
+    """Write a bag's messages and stored parameter file into a sqlite3 bag (rosbags)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import get_typestore, Stores
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    ours = BagReader(src)
+    with Writer(dst, version=9, storage_plugin=StoragePlugin.SQLITE3) as w:
+        for k, v in ours.report.custom_data.items():
+            w.set_custom_data(k, v)
+        conns = {}
+        for m in ours.messages():
+            if m.topic not in conns:
+                conns[m.topic] = w.add_connection(m.topic, m.msgtype, typestore=ts)
+            w.write(conns[m.topic], m.log_time, bytes(m.data))
 
 
 @pytest.fixture(scope='module')
@@ -109,7 +128,8 @@ def test_every_verb_on_a_hostile_recording_succeeds_sanely_or_says_why(bags, cas
         assert 0.5 * true_j < j < 2.0 * true_j, (case, j, true_j)
     else:
         assert p.returncode == 2 and p.stderr.startswith('error:'), (case, p.stderr)
-    assert (p.returncode == 0) == (case in ('clean', 'nan', 'lost', 'wrapped')), \
+    assert (p.returncode == 0) == (case in ('clean', 'nan', 'lost', 'wrapped', 'sqlite3',
+                                            'bare')), \
         (case, p.returncode, p.stderr[-300:])
     p = _run('replay', bags[case], '--out', str(tmp_path / 'replay'), '--no-plots', '--json')
     assert 'Traceback' not in p.stderr, p.stderr
@@ -123,11 +143,13 @@ def test_every_verb_on_a_hostile_recording_succeeds_sanely_or_says_why(bags, cas
         if case in said:  # the true cause, not a wrong model or noise model
             assert said[case] in text and 'does not fit' not in text, text
             assert 'too optimistic' not in text, text
-        if case == 'clean':
+        if case in ('clean', 'sqlite3'):
             assert 'does not fit' not in text and 'skipped' not in text, text
     else:
         assert p.returncode == 2 and p.stderr.startswith('error:'), (case, p.stderr)
-        assert case in ('text', 'empty', 'cut'), (case, p.stderr)
+        assert case in ('text', 'empty', 'cut', 'bare'), (case, p.stderr)
+        if case == 'bare':
+            assert 'stores no parameter file' in p.stderr and '--config' in p.stderr
 
 
 def test_a_block_without_a_usable_sample_is_passed_over(bags, tmp_path, monkeypatch):

@@ -626,6 +626,7 @@ class ReadReport:
     ``fast_path``/``fallbacks``: of the last :meth:`BagReader.columns` call, whether every
     message was decoded in bulk, and why not. ``bytes_read``/``messages_read``: since the
     reader was made. ``compression``: rosbag2's compression ('file zstd', 'message zstd').
+    ``storage``: 'mcap', or how a sqlite3 bag was read.
     """
 
     counts: Dict[str, int] = field(default_factory=dict)
@@ -643,6 +644,7 @@ class ReadReport:
     messages_read: int = 0
     compression: str = ''
     undecodable: Dict[str, int] = field(default_factory=dict)
+    storage: str = 'mcap'
 
 
 @dataclass
@@ -712,13 +714,19 @@ def _bag_info(path: str) -> dict:
             info = {}  # a damaged metadata.yaml: fall back to the files themselves
         if not isinstance(info, dict):
             info = {}
-        if info.get('storage_identifier', 'mcap') != 'mcap':
-            raise ValueError(f'bag: {path} uses storage {info.get("storage_identifier")!r}; '
-                             'only mcap is read (convert it with `ros2 bag convert -i BAG -o '
-                             'out.yaml`, out.yaml naming storage_id: mcap)')
+        storage = info.get('storage_identifier', 'mcap')
+        if storage not in ('mcap', 'sqlite3'):
+            raise ValueError(f'bag: {path} uses storage {storage!r}; mcap and sqlite3 are '
+                             'read (convert it with `ros2 bag convert -i BAG -o out.yaml`, '
+                             'out.yaml holding "output_bags: [{uri: BAG_mcap, storage_id: '
+                             'mcap, all_topics: true}]")')
     out = {'custom': dict(info.get('custom_data') or {}),
            'mode': str(info.get('compression_mode') or ''),
-           'format': str(info.get('compression_format') or '')}
+           'format': str(info.get('compression_format') or ''),
+           'storage': info.get('storage_identifier', 'mcap')}
+    if out['storage'] == 'sqlite3':
+        out['files'] = []
+        return out
     files = [os.path.join(path, p) for p in info.get('relative_file_paths') or []]
     existing = [p for p in files if os.path.exists(p)]
     if not existing:
@@ -1060,6 +1068,9 @@ class BagReader:
         """Open a bag folder or a lone .mcap file (a ValueError says what is wrong)."""
         self.path = path
         info = _bag_info(path)
+        self._tmp: Optional[str] = None
+        if info.get('storage') == 'sqlite3':
+            info = self._from_sqlite3(path, info)
         self.files = info['files']
         self.report = ReadReport(custom_data=info['custom'])
         self.size = sum(os.path.getsize(f) for f in self.files)
@@ -1074,8 +1085,46 @@ class BagReader:
         self._infos: Optional[List[_File]] = None
         self._notes: List[str] = []  # warnings of the preparation (decompressing a file)
         self._damage: List[str] = []  # where files broke off, each read-through
-        self._tmp: Optional[str] = None
         self._zstd = zstandard.ZstdDecompressor()
+        if 'note' in info:
+            self.report.storage = info['note']
+
+    def _temporary(self) -> str:
+        """Return this reader's temporary folder (removed with the reader)."""
+        if self._tmp is None:
+            self._tmp = tempfile.mkdtemp(prefix='dcmotor_bag_')
+            weakref.finalize(self, shutil.rmtree, self._tmp, True)
+        return self._tmp
+
+    def _from_sqlite3(self, path: str, info: dict) -> dict:
+        """Copy a sqlite3 bag's messages into a temporary MCAP bag (rosbags reads sqlite3).
+
+        The messages keep their bytes, topics, types and log times; the bag's custom
+        data (the parameter file ``record`` stores) is kept too.
+        """
+        try:
+            from rosbags.rosbag2 import Reader
+        except ImportError:
+            raise ValueError(f'bag: {path} is a sqlite3 bag: reading it needs the rosbags '
+                             'package (pip install rosbags), or convert it with `ros2 bag '
+                             'convert -i BAG -o out.yaml`, out.yaml holding "output_bags: '
+                             '[{uri: BAG_mcap, storage_id: mcap, all_topics: true}]"') from None
+        out = os.path.join(self._temporary(), 'from_sqlite3')
+        count = 0
+        try:
+            with Reader(path) as r, BagWriter(out, info['custom']) as w:
+                for conn, log_time, raw in r.messages():
+                    w.write_raw(conn.topic, conn.msgtype, raw, log_time)
+                    count += 1
+        except (OSError, ValueError, KeyError) as e:
+            raise ValueError(f'bag: {path}: the sqlite3 bag does not read ({e})') from e
+        except Exception as e:  # rosbags' own errors (ReaderError and others)
+            raise ValueError(f'bag: {path}: the sqlite3 bag does not read '
+                             f'({type(e).__name__}: {e})') from e
+        got = _bag_info(out)
+        got['custom'] = info['custom']
+        got['note'] = f'sqlite3: its {count} messages copied into MCAP (rosbags) to be read'
+        return got
 
     # -- preparation: decompress .zstd files, read the summaries
 
@@ -1084,11 +1133,9 @@ class BagReader:
             magic = f.read(4)
         if magic != _ZSTD_MAGIC:
             return path
-        if self._tmp is None:
-            self._tmp = tempfile.mkdtemp(prefix='dcmotor_bag_')
-            weakref.finalize(self, shutil.rmtree, self._tmp, True)
         name = os.path.basename(path)
-        out = os.path.join(self._tmp, name[:-5] if name.endswith('.zstd') else name + '.mcap')
+        name = name[:-5] if name.endswith('.zstd') else name + '.mcap'
+        out = os.path.join(self._temporary(), name)
         why = ''
         with open(path, 'rb') as src, open(out, 'wb') as dst:
             dobj = self._zstd.decompressobj()
