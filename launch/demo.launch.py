@@ -38,7 +38,7 @@ def generate_launch_description():
         DeclareLaunchArgument('config', default_value='ctms_pm_motor.yaml',
                               description='parameter file for both nodes: a path, or the '
                                           'name of a shipped config'),
-        DeclareLaunchArgument('executor', default_value='events',
+        DeclareLaunchArgument('executor', default_value='events', choices=['events', 'single'],
                               description='rclpy executor of both nodes: events (about 5x '
                                           'cheaper per message) or single'),
         OpaqueFunction(function=_nodes),

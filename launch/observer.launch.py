@@ -53,7 +53,7 @@ def generate_launch_description():
                               description='the JointState topic of the robot'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of the node and its outputs'),
-        DeclareLaunchArgument('executor', default_value='events',
+        DeclareLaunchArgument('executor', default_value='events', choices=['events', 'single'],
                               description='rclpy executor: events (about 5x cheaper per '
                                           'message) or single'),
         OpaqueFunction(function=_observer),
