@@ -207,3 +207,22 @@ def test_a_long_recording_is_fitted_on_its_most_excited_stretch(monkeypatch):
     start = float(said[0].split('from t = ')[1].split(' s')[0])
     assert start >= 3.0, said  # not the quiet part
     _close(r.estimates['K/J'], m.K / m.J, 0.10)
+
+
+@pytest.mark.parametrize('inertia,friction,viscous,seed', [
+    (1.0, 1.0, 1.0, 3), (2.0, 1.0, 1.0, 4), (0.5, 1.0, 1.0, 5), (1.0, 2.0, 1.0, 6),
+    (1.0, 0.5, 3.0, 7), (1.5, 1.5, 0.5, 9)])
+def test_the_stated_uncertainties_cover_the_errors(inertia, friction, viscous, seed):
+    """Six simulated servos (the shipped file's inertia, Coulomb and viscous friction
+    scaled; its drive with the load torque the observer does not know; other noise
+    seeds): each of K/J, Bv/J and Fc+/J is within 3 of its stated stds of the truth."""
+    base = load_config(config_path('small_servo.yaml'), observer=False).values
+    changes = {'motor__inertia': base['motor.inertia'] * inertia,
+               'motor__viscous_friction': base['motor.viscous_friction'] * viscous}
+    for name in ('coulomb_friction_positive', 'coulomb_friction_negative', 'static_friction'):
+        changes[f'motor__{name}'] = base[f'motor.{name}'] * friction
+    s, m = _samples('small_servo.yaml', 12.0, seed=seed, **changes)
+    e = identify(s, m).estimates
+    for name, true in (('K/J', m.K / m.J), ('Bv/J', m.Bv / m.J), ('Fc+/J', m.Fc_pos / m.J)):
+        z = (e[name].value - true) / e[name].std
+        assert abs(z) <= 3.0, (name, e[name], true, z)
