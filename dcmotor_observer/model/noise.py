@@ -179,16 +179,20 @@ def _forward(system, G: np.ndarray, dt: float, noise: NoiseInputs) -> Optional[_
     return _Pass(Xf, Phi, Gp, Gc, Y, F, N, V, K, H, Pz, GcN, Pe, Rr)
 
 
+def _forward_quiet(system, G, dt: float, noise: NoiseInputs) -> Optional[_Pass]:
+    """Return :func:`_forward`'s results, or None where it fails (an unstable Phi too)."""
+    try:
+        with np.errstate(all='ignore'):
+            return _forward(system, np.asarray(G, dtype=float), dt, noise)
+    except (np.linalg.LinAlgError, ValueError):
+        return None
+
+
 def predict(system, G: np.ndarray, dt: float, noise: NoiseInputs,
             velocity_index: int) -> Prediction:
     """Return the predicted steady-state error and residual of the sampled observer."""
-    G = np.asarray(G, dtype=float)
     n, m = system.n, system.m
-    try:
-        with np.errstate(all='ignore'):
-            f = _forward(system, G, dt, noise)
-    except (np.linalg.LinAlgError, ValueError):
-        f = None
+    f = _forward_quiet(system, G, dt, noise)
     if f is None:
         return Prediction(np.full(n, math.inf), np.full(m, math.inf), velocity_index, False)
     state = np.sqrt(np.maximum(np.diag(f.Pe), 0.0))
@@ -208,13 +212,8 @@ def mean_residual_std(system, G: np.ndarray, dt: float, noise: NoiseInputs,
     spread their mean really has, not r's std / sqrt(samples). Infinite where the
     prediction is.
     """
-    G = np.asarray(G, dtype=float)
     n, m = system.n, system.m
-    try:
-        with np.errstate(all='ignore'):
-            f = _forward(system, G, dt, noise)
-    except (np.linalg.LinAlgError, ValueError):
-        f = None
+    f = _forward_quiet(system, G, dt, noise)
     if f is None:
         return np.full(m, math.inf)
     C = system.C
