@@ -12,7 +12,7 @@
 # See the License for the specific language governing permissions and
 # limitations under the License.
 
-"""The residual monitor: is the model the one the measurements follow?
+"""The residual monitor: whether the model is the one the measurements follow.
 
 The residuals y - C x_hat of every accepted sample against their noise-predicted size
 (:class:`ResidualMonitor`, its settings :class:`MonitorSettings` and what it saw
