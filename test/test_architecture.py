@@ -44,7 +44,7 @@ UPWARD = {
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 60
 MAX_COMPLEXITY = 15
-MODULES_OVER = {'io/bag.py': 1877, 'identify/fit.py': 1196, 'estimation/estimator.py': 788,
+MODULES_OVER = {'io/bag.py': 1854, 'identify/fit.py': 1196, 'estimation/estimator.py': 788,
                 'model/motors.py': 717,
                 'sim/simulation.py': 646}
 FUNCTIONS_OVER = {

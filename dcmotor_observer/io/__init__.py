@@ -13,9 +13,10 @@
 # limitations under the License.
 
 
-"""Bags and messages: MCAP (:mod:`.bag`), CDR (:mod:`.cdr`), CSV text (:mod:`.csvtext`).
+"""Bags and messages: MCAP, CDR, CSV text.
 
+:mod:`.bag` (MCAP bags; their folder: :mod:`.folder`), :mod:`.cdr`, :mod:`.csvtext`.
 Topic names and message types live here; nothing of the core is imported.
 """
 
-__all__ = ['bag', 'cdr', 'csvtext']
+__all__ = ['bag', 'cdr', 'csvtext', 'folder']

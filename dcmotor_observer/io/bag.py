@@ -35,7 +35,6 @@ decoding whole chunks at once.
 
 from collections import deque
 from dataclasses import dataclass, field
-import glob
 import heapq
 import io
 import os
@@ -59,6 +58,7 @@ import yaml
 import zstandard
 
 from . import cdr
+from .folder import bag_info, compressed_error, copy_sqlite3
 
 _TIME = 'int32 sec\nuint32 nanosec\n'
 _HEADER = 'builtin_interfaces/Time stamp\nstring frame_id\n'
@@ -698,55 +698,6 @@ class ColumnBlock:
         return self.end_seq - self.start_seq
 
 
-def _bag_info(path: str) -> dict:
-    """Return a bag's files, custom_data and compression (mode, format) from metadata.yaml."""
-    if os.path.isfile(path):
-        return {'files': [path], 'custom': {}, 'mode': '', 'format': ''}
-    if not os.path.isdir(path):
-        raise ValueError(f'bag: {path} is neither a bag folder nor an .mcap file')
-    meta = os.path.join(path, 'metadata.yaml')
-    info: dict = {}
-    if os.path.exists(meta):
-        try:
-            with open(meta, encoding='utf-8') as f:
-                info = (yaml.safe_load(f) or {}).get('rosbag2_bagfile_information', {}) or {}
-        except (yaml.YAMLError, AttributeError):
-            info = {}  # a damaged metadata.yaml: fall back to the files themselves
-        if not isinstance(info, dict):
-            info = {}
-        storage = info.get('storage_identifier', 'mcap')
-        if storage not in ('mcap', 'sqlite3'):
-            raise ValueError(f'bag: {path} uses storage {storage!r}; mcap and sqlite3 are '
-                             'read (convert it with `ros2 bag convert -i BAG -o out.yaml`, '
-                             'out.yaml holding "output_bags: [{uri: BAG_mcap, storage_id: '
-                             'mcap, all_topics: true}]")')
-    out = {'custom': dict(info.get('custom_data') or {}),
-           'mode': str(info.get('compression_mode') or ''),
-           'format': str(info.get('compression_format') or ''),
-           'storage': info.get('storage_identifier', 'mcap')}
-    if out['storage'] == 'sqlite3':
-        out['files'] = []
-        return out
-    files = [os.path.join(path, p) for p in info.get('relative_file_paths') or []]
-    existing = [p for p in files if os.path.exists(p)]
-    if not existing:
-        existing = sorted(glob.glob(os.path.join(path, '*.mcap')) +
-                          glob.glob(os.path.join(path, '*.mcap.zstd')))
-    if not existing:
-        raise ValueError(f'bag: {path} holds no .mcap file')
-    out['files'] = existing
-    return out
-
-
-def _compressed_error(path: str, mode: str, fmt: str) -> ValueError:
-    return ValueError(
-        f'bag: {path} is a compressed bag (mode {mode or "?"}, format {fmt or "?"}) that this '
-        'reader cannot read; decompress it with `ros2 bag convert -i BAG -o out.yaml` '
-        '(Jazzy has no `ros2 bag decompress`), out.yaml holding "output_bags: [{uri: '
-        'BAG_plain, storage_id: mcap, all_topics: true}]" with no compression_mode, and read '
-        'BAG_plain')
-
-
 class _Damage(Exception):
     """A record or chunk that cannot be read."""
 
@@ -1067,7 +1018,7 @@ class BagReader:
                  reorder_bytes: int = REORDER_BYTES):
         """Open a bag folder or a lone .mcap file (a ValueError says what is wrong)."""
         self.path = path
-        info = _bag_info(path)
+        info = bag_info(path)
         self._tmp: Optional[str] = None
         if info.get('storage') == 'sqlite3':
             info = self._from_sqlite3(path, info)
@@ -1077,7 +1028,7 @@ class BagReader:
         mode, fmt = info['mode'].strip().lower(), info['format'].strip().lower()
         if mode not in ('', 'none'):
             if mode not in ('file', 'message') or fmt != 'zstd':
-                raise _compressed_error(path, info['mode'], info['format'])
+                raise compressed_error(path, info['mode'], info['format'])
             self.report.compression = f'{mode} {fmt}'
         self._mode = mode
         self.reorder_window = max(1, int(reorder_window))
@@ -1097,31 +1048,10 @@ class BagReader:
         return self._tmp
 
     def _from_sqlite3(self, path: str, info: dict) -> dict:
-        """Copy a sqlite3 bag's messages into a temporary MCAP bag (rosbags reads sqlite3).
-
-        The messages keep their bytes, topics, types and log times; the bag's custom
-        data (the parameter file ``record`` stores) is kept too.
-        """
-        try:
-            from rosbags.rosbag2 import Reader
-        except ImportError:
-            raise ValueError(f'bag: {path} is a sqlite3 bag: reading it needs the rosbags '
-                             'package (pip install rosbags), or convert it with `ros2 bag '
-                             'convert -i BAG -o out.yaml`, out.yaml holding "output_bags: '
-                             '[{uri: BAG_mcap, storage_id: mcap, all_topics: true}]"') from None
+        """Copy a sqlite3 bag into a temporary MCAP bag (see :func:`folder.copy_sqlite3`)."""
         out = os.path.join(self._temporary(), 'from_sqlite3')
-        count = 0
-        try:
-            with Reader(path) as r, BagWriter(out, info['custom']) as w:
-                for conn, log_time, raw in r.messages():
-                    w.write_raw(conn.topic, conn.msgtype, raw, log_time)
-                    count += 1
-        except (OSError, ValueError, KeyError) as e:
-            raise ValueError(f'bag: {path}: the sqlite3 bag does not read ({e})') from e
-        except Exception as e:  # rosbags' own errors (ReaderError and others)
-            raise ValueError(f'bag: {path}: the sqlite3 bag does not read '
-                             f'({type(e).__name__}: {e})') from e
-        got = _bag_info(out)
+        count = copy_sqlite3(path, out, info['custom'], BagWriter)
+        got = bag_info(out)
         got['custom'] = info['custom']
         got['note'] = f'sqlite3: its {count} messages copied into MCAP (rosbags) to be read'
         return got
