@@ -32,6 +32,7 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>mcap-ros2-support</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
@@ -39,7 +40,6 @@
   <test_depend>python3-flake8-quotes</test_depend>
   <test_depend>python3-flake8-import-order</test_depend>
   <test_depend>pydocstyle</test_depend>
-  <test_depend>python3-rosbags-pip</test_depend>
   <test_depend>python3-filterpy-pip</test_depend>
 
   <export>

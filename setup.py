@@ -40,13 +40,13 @@ setup(
         (os.path.join('share', package_name, 'launch'), glob('launch/*.launch.py')),
     ],
     install_requires=['setuptools', 'numpy', 'scipy', 'pyyaml', 'matplotlib', 'mcap',
-                      'mcap-ros2-support', 'zstandard', 'lz4'],
+                      'mcap-ros2-support', 'zstandard', 'lz4', 'rosbags'],
     zip_safe=True,
     maintainer=_xml.find('maintainer').text,
     maintainer_email=_xml.find('maintainer').get('email'),
     description=' '.join(_xml.findtext('description').split()),
     license=_xml.findtext('license'),
-    extras_require={'test': ['pytest', 'hypothesis', 'rosbags', 'flake8', 'flake8-quotes',
+    extras_require={'test': ['pytest', 'hypothesis', 'flake8', 'flake8-quotes',
                              'flake8-import-order', 'pydocstyle', 'filterpy']},
     entry_points={
         'console_scripts': [

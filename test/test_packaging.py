@@ -32,11 +32,11 @@ ROSDEP = {
     'std_srvs': 'std_srvs', 'rcl_interfaces': 'rcl_interfaces',
     'rosgraph_msgs': 'rosgraph_msgs', 'builtin_interfaces': 'builtin_interfaces',
     'ament_index_python': 'ament_index_python', 'launch': 'launch',
-    'launch_ros': 'launch_ros',
+    'launch_ros': 'launch_ros', 'rosbags': 'python3-rosbags-pip',
 }
 PIP = {'numpy': 'numpy', 'scipy': 'scipy', 'yaml': 'pyyaml', 'matplotlib': 'matplotlib',
        'mcap': 'mcap', 'mcap_ros2': 'mcap-ros2-support', 'zstandard': 'zstandard',
-       'lz4': 'lz4'}
+       'lz4': 'lz4', 'rosbags': 'rosbags'}
 
 
 def _imports(paths):
