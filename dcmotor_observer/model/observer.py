@@ -114,8 +114,8 @@ class _Discretisation:
     R(dt) = R(k GRID_NS) exp(H d) = sum_j P_j d^j, P_j = R(k GRID_NS) H^j / j!:
     the Taylor series of exp(H d), cut at the order J where the remainder
     (|H| d)^(J+1) / (J+1)! is below 1e-16 (J <= 12; beyond that, or for dt
-    below the grid, R is computed exactly, and cached by dt). d = 0 (a steady rate)
-    is exact.
+    below the grid, R is computed exactly: the observer keeps the exact steps it
+    takes, see ``Observer.step_one``). d = 0 (a steady rate) is exact.
     """
 
     def __init__(self, M: np.ndarray, cache_size: int):
@@ -124,7 +124,6 @@ class _Discretisation:
         self.H = generator(M)
         self.size = cache_size
         self.cache: OrderedDict = OrderedDict()  # grid point k -> P stack
-        self.exact: OrderedDict = OrderedDict()  # dt [ns] -> R, where no series is used
         h = np.linalg.norm(self.H, 2) * GRID_NS * 0.5e-9
         self.order = None
         if h < 0.5:
@@ -170,15 +169,8 @@ class _Discretisation:
         the state vector, not the matrices.
         """
         k = (dt_ns + GRID_NS // 2) // GRID_NS
-        if self.order is None or k == 0:  # exact, cached by dt (a regular clock: a few)
-            R = self.exact.get(dt_ns)
-            if R is None:
-                R = self.exact[dt_ns] = foh_rows(self.M, np.array([dt_ns * 1e-9]))[0]
-                if len(self.exact) > self.size:
-                    self.exact.popitem(last=False)
-            else:
-                self.exact.move_to_end(dt_ns)
-            return R, None
+        if self.order is None or k == 0:
+            return foh_rows(self.M, np.array([dt_ns * 1e-9]))[0], None
         P = self.cache.get(k)
         if P is None:
             P = self._grid([k])[0]
@@ -384,7 +376,7 @@ class Observer:
         self._disc = _Discretisation(self.M, self._cache_size)
         s = self.system
         self._BG = np.hstack([s.B, G, s.Z]).tolist()  # w = [B G Z] [u; y; tau] + g(y, u)
-        self._g_zero = getattr(s.g_columns, 'is_zero', False)
+        self._g_zero = s.linear
         self._steady: dict = {}  # dt [ns] -> (R rows as lists, 1/dt, None, fused): exact
         if getattr(self, '_last', None) is not None:
             y, u, tau = self._last
