@@ -143,6 +143,8 @@ class _Pass:
     GcN: np.ndarray
     Pe: np.ndarray
     Rr: np.ndarray
+    Qd: np.ndarray  # the discretised process noise (symmetrised)
+    D: np.ndarray  # how the sample's own noise enters its residual: r = C z + D w
 
 
 def _forward(system, G: np.ndarray, dt: float, noise: NoiseInputs) -> Optional[_Pass]:
@@ -159,6 +161,7 @@ def _forward(system, G: np.ndarray, dt: float, noise: NoiseInputs) -> Optional[_
     Y = _van_loan(M, noise.process, dt)
     F = expm(Y) if np.any(noise.process) else np.eye(2 * n)
     Qd = F[n:, n:].T @ F[:n, n:]
+    Qd = 0.5 * (Qd + Qd.T)
     r = noise.input_effect.shape[1]
     N = np.hstack([G + noise.output_jacobian, noise.input_effect])
     V = np.zeros((m + r, m + r))
@@ -166,7 +169,7 @@ def _forward(system, G: np.ndarray, dt: float, noise: NoiseInputs) -> Optional[_
     V[m:, m:] = np.eye(r)
     K = Phi @ Gc + Gp
     H = K @ N
-    Q = 0.5 * (Qd + Qd.T) + H @ V @ H.T
+    Q = Qd + H @ V @ H.T
     GcN = Gc @ N
     if not np.any(Q):
         Pz = np.zeros((n, n))
@@ -176,7 +179,7 @@ def _forward(system, G: np.ndarray, dt: float, noise: NoiseInputs) -> Optional[_
     S = np.hstack([np.eye(m), np.zeros((m, r))])
     D = S - system.C @ GcN
     Rr = system.C @ Pz @ system.C.T + D @ V @ D.T
-    return _Pass(Xf, Phi, Gp, Gc, Y, F, N, V, K, H, Pz, GcN, Pe, Rr)
+    return _Pass(Xf, Phi, Gp, Gc, Y, F, N, V, K, H, Pz, GcN, Pe, Rr, Qd, D)
 
 
 def _forward_quiet(system, G, dt: float, noise: NoiseInputs) -> Optional[_Pass]:
@@ -217,17 +220,13 @@ def mean_residual_std(system, G: np.ndarray, dt: float, noise: NoiseInputs,
     if f is None:
         return np.full(m, math.inf)
     C = system.C
-    r = f.V.shape[0] - m
-    S = np.hstack([np.eye(m), np.zeros((m, r))])
-    D = S - C @ f.GcN
     A = np.zeros((n + m, n + m))
     A[:n, :n] = f.Phi
     A[n:, :n] = alpha * C @ f.Phi
     A[n:, n:] = (1.0 - alpha) * np.eye(m)
-    B = np.vstack([f.H, alpha * (C @ f.H + D)])
-    Qd = f.F[n:, n:].T @ f.F[:n, n:]
+    B = np.vstack([f.H, alpha * (C @ f.H + f.D)])
     L = np.vstack([np.eye(n), alpha * C])
-    Q = B @ f.V @ B.T + L @ (0.5 * (Qd + Qd.T)) @ L.T
+    Q = B @ f.V @ B.T + L @ f.Qd @ L.T
     try:
         with np.errstate(all='ignore'):
             P = _scaled_lyapunov(A, Q)
