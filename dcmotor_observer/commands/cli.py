@@ -201,7 +201,7 @@ def _tune_one(cfg, args) -> int:
     fields.update(noise_report(cfg))
     fields.update(disturbance_report(cfg, cert))
     fields['warnings'] = list(cfg.warnings)
-    if not getattr(s.g_columns, 'is_zero', False):
+    if not s.linear:
         fields['sampled_data'] = SAMPLED_NONLINEAR
     _emit(fields, args.json, print_certificate)
     return 0 if cert.contracting or cfg['observer.allow_non_contracting'] else 1

@@ -105,6 +105,11 @@ class OutputInjectionSystem:
         return self.A.shape[0]
 
     @property
+    def linear(self) -> bool:
+        """Return whether g = 0: the error dynamics are linear in the samples too."""
+        return getattr(self.g_columns, 'is_zero', False)
+
+    @property
     def m(self) -> int:
         """Number of outputs."""
         return self.C.shape[0]
@@ -166,7 +171,7 @@ class OutputInjectionSystem:
 
         def g(y, u, xp):
             return tuple(g0(y, u, xp)) + (0.0,)
-        g.is_zero = getattr(g0, 'is_zero', False)
+        g.is_zero = self.linear
 
         units = self.state_units + ('rad/s^2',) if self.state_units else ()
         return OutputInjectionSystem(
