@@ -44,7 +44,7 @@ UPWARD = {
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 60
 MAX_COMPLEXITY = 15
-MODULES_OVER = {'io/bag.py': 1854, 'identify/fit.py': 1196, 'estimation/estimator.py': 788,
+MODULES_OVER = {'io/bag.py': 1854, 'identify/fit.py': 1196, 'estimation/estimator.py': 787,
                 'model/motors.py': 717,
                 'sim/simulation.py': 646}
 FUNCTIONS_OVER = {
@@ -54,7 +54,7 @@ FUNCTIONS_OVER = {
     'model/contraction.py:certify': 86, 'model/tuning.py:_refine': 64,
     'model/tuning.py:_auto_gain': 75,
     'nodes/observer_node.py:__init__': 76, 'nodes/observer_node.py:_on_set_parameters': 62,
-    'tools/demo.py:run_demo': 81, 'estimation/monitor.py:update': 69,
+    'tools/demo.py:run_demo': 81,
     'estimation/estimator.py:process': 71, 'io/bag.py:_streamed': 69,
     'io/bag.py:_columns_fast': 61, 'io/bag.py:_emit': 62, 'commands/cli.py:parser': 74,
     'io/csvtext.py:format_g10': 71, 'commands/replay.py:replay': 101,

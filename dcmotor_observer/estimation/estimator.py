@@ -560,10 +560,9 @@ class Estimator:
     def _flush(self) -> None:
         t, y, x = self._queued
         if t:
-            self._queued = ([], [], [])
-            Y = np.array(y, dtype=float)
-            self._monitor.update(np.array(t, dtype=float),
-                                 Y - np.array(x, dtype=float) @ self.design.system.C.T)
+            self._queued = ([], [], [])  # emptied first: _judge reads self.monitor
+            self._judge(np.array(t, dtype=float), np.array(y, dtype=float),
+                        np.array(x, dtype=float))
 
     @property
     def required(self) -> Tuple[str, ...]:

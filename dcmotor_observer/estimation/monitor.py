@@ -47,6 +47,9 @@ class MonitorSettings:
     says the noise model is too optimistic (the predicted errors too low); velocity_std
     [rad/s]: the predicted velocity error; shares (:class:`dcmotor_observer.model.noise.
     Shares`): what each noise source adds to it and to the residuals, to say by how much.
+    mean_std: the predicted std of each output's moving mean of residuals (empty: the
+    mean is not judged); velocity_per_torque [rad/s per N*m]: the steady velocity error
+    a constant unmodelled torque leaves.
     """
 
     residual_std: Tuple[float, ...]
@@ -62,7 +65,6 @@ class MonitorSettings:
     velocity_std: float = math.nan
     shares: Optional[object] = None
     mean_std: Tuple[float, ...] = ()
-    torque_signature: Tuple[float, ...] = ()
     velocity_per_torque: float = 0.0
 
 
@@ -98,11 +100,11 @@ class ResidualMonitor:
 
     A residual can also be wrong in its mean while its size stays within the noise (a
     high-gain observer turns an unmodelled torque into a small steady residual and a
-    large velocity error): the same average of the signed residuals gives the torque
-    they imply (least squares on the residual a constant torque leaves,
-    ``torque_signature``, weighted by each mean's predicted spread ``mean_std``), which
-    counts when it is over :data:`BIAS_Z` of its spread and leaves a velocity error over
-    ``ratio`` x the predicted one.
+    large velocity error): the same average of the signed position residual gives the
+    torque it implies (``torque_per_residual`` x mean), whose spread under the noise
+    alone follows from the mean's (``mean_std``); it counts when it is over
+    :data:`BIAS_Z` of that spread and leaves a velocity error (``velocity_per_torque``)
+    over ``ratio`` x the predicted one.
 
     A sample is above when the largest ratio exceeds ``ratio`` or the torque counts; a
     run of samples above that lasts ``min_duration`` is an episode, and its time from
@@ -117,15 +119,10 @@ class ResidualMonitor:
         # the moving mean's predicted std (none given: inf, the mean is not judged)
         self.mean_sigma = np.maximum(np.asarray(settings.mean_std, dtype=float), 1e-300) \
             if len(settings.mean_std) == m else np.full(m, math.inf)
-        # the torque the means imply: least squares over the outputs, each weighted by
-        # its spread (a matched filter for the torque's signature k: r = k d)
-        k = np.asarray(settings.torque_signature, dtype=float) \
-            if len(settings.torque_signature) == m else np.zeros(m)
-        w = k / self.mean_sigma ** 2
-        info = float(k @ w)
-        self.torque_weights = w / info if info > 0 and math.isfinite(info) else np.zeros(m)
-        self.torque_std = 1.0 / math.sqrt(info) if info > 0 and math.isfinite(info) \
-            else math.inf
+        # the torque the position residual's mean implies (torque_per_residual x mean),
+        # and its spread from the noise; 0 per residual (a load state): never judged
+        per = abs(settings.torque_per_residual)
+        self.torque_std = per * float(self.mean_sigma[0]) if per > 0 and m else math.inf
         # it counts when the velocity error it leaves is over `ratio` x the predicted one
         vp = abs(settings.velocity_per_torque)
         self.torque_floor = settings.ratio * settings.velocity_std / vp if vp > 0 and \
@@ -154,7 +151,7 @@ class ResidualMonitor:
         m = len(self.sigma)
         self._ema = [0.0] * m
         self._slow = [0.0] * m  # the consistency window's average
-        self._means = [0.0] * m  # ema of each signed residual (the position's: torque)
+        self._mean = 0.0  # ema of the signed position residual (the implied torque)
         self._count = 0
         self._start = t0
 
@@ -219,9 +216,8 @@ class ResidualMonitor:
         ema = first_order_filter(np.full(Q.shape[1], 1.0 - a), a * Q, np.asarray(self._ema))
         slow = first_order_filter(np.full(Q.shape[1], 1.0 - bb), bb * Q,
                                   np.asarray(self._slow))
-        means = first_order_filter(np.full(Q.shape[1], 1.0 - a), a * Rj, np.asarray(self._means))
-        mean = means[:, 0]
-        torque = means @ self.torque_weights
+        mean = first_order_filter(1.0 - a, a * Rj[:, 0], self._mean)
+        torque = self.s.torque_per_residual * mean
         bias = np.abs(torque) / self.torque_std
         bias[np.abs(torque) <= self.torque_floor] = 0.0  # within what the velocity can take
         count = self._count + np.arange(1, len(tj) + 1)
@@ -236,20 +232,16 @@ class ResidualMonitor:
         if peak_slow is not None:
             self.state.max_window_ratio = tuple(max(a_, float(b_)) for a_, b_ in
                                                 zip(self.state.max_window_ratio, peak_slow))
-        self._ema, self._means, self._count = ema[-1].tolist(), means[-1].tolist(), \
-            int(count[-1])
+        self._ema, self._mean, self._count = ema[-1].tolist(), float(mean[-1]), int(count[-1])
         self._slow = slow[-1].tolist()
         peak = np.max(ratio, axis=1)
-        bias_peak = bias
-        newly, qualifies = self._episodes(tj, (peak > self.s.ratio) |
-                                          (bias_peak > BIAS_Z), first)
+        newly, qualifies = self._episodes(tj, (peak > self.s.ratio) | (bias > BIAS_Z), first)
         k = int(np.argmax(peak))
         q_idx = np.flatnonzero(qualifies)
         self._record(ratio[-1], float(peak[k]), int(np.argmax(ratio[k])), int(newly.sum()),
                      float(tj[np.argmax(newly)]) if newly.any() else None,
                      float(np.sum(dtj[qualifies])),
-                     self.s.torque_per_residual * float(mean[q_idx[-1]]) if len(q_idx)
-                     else None)
+                     float(torque[q_idx[-1]]) if len(q_idx) else None)
         kb = int(np.argmax(bias))
         for st in (self.state, self.period):
             if bias[kb] > st.max_bias:

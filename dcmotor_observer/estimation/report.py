@@ -190,7 +190,7 @@ def inconsistency(state: MonitorState, settings: MonitorSettings, estimate_load:
         text += ('; the load state cannot follow a fast-changing torque (friction at '
                  'reversals?) or the motor data are off: run identify on a recording')
     else:
-        if state.implied_torque:
+        if state.implied_torque and state.max_bias <= BIAS_Z:  # else said with the bias
             text += f' (as an unmodelled torque of about {state.implied_torque:.3g} N*m)'
         text += ('; an unmodelled torque? set observer.estimate_load: true, or run identify '
                  'on a recording')

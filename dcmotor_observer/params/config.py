@@ -253,8 +253,10 @@ def monitor_from(values: Dict[str, Any], design: ObserverDesign,
 
     The settle time after a new estimate is 5 time constants of the slowest eigenvalue,
     within [5 sample periods, 10 windows]. The implied torque per mean position residual
-    and the residuals and velocity error a constant torque leaves (its signature) are the
-    steady-state map of a constant torque (no load state; with one, which absorbs it: 0).
+    and the velocity error per unit of it are the steady-state map of a constant torque
+    (no load state; with one, which absorbs it: 0). The check of the mean uses the
+    position's residual alone: a torque acts on the mechanics, while the currents'
+    residuals also answer to the electrics (a voltage taken a sample late biases them).
     """
     M = design.error_matrix
     abscissa = float(np.max(np.linalg.eigvals(M).real))
@@ -263,17 +265,13 @@ def monitor_from(values: Dict[str, Any], design: ObserverDesign,
     settle = min(max(5.0 / -abscissa if abscissa < 0 else math.inf, 5 * dt), 10 * window)
     per = 0.0
     s = design.system
-    signature, velocity_per = (0.0,) * s.m, 0.0
-    if not design.estimate_load:
+    velocity_per = 0.0
+    if not design.estimate_load and design.model.position_index is not None:
         try:
             steady = -np.linalg.solve(M, s.Z[:, 0] / design.model.params.J)
-            r = s.C @ steady
-            if design.model.position_index is not None:
-                per = 1.0 / float(r[0]) if r[0] != 0 else 0.0
-            if np.all(np.isfinite(steady)) and design.model.position_index is not None:
-                # the position's residual alone: a torque acts on the mechanics; the
-                # currents' residuals also answer to the electrics (the voltage's timing)
-                signature = tuple(float(x) if j == 0 else 0.0 for j, x in enumerate(r))
+            r = float((s.C @ steady)[0])
+            per = 1.0 / r if r != 0 else 0.0
+            if np.all(np.isfinite(steady)):
                 velocity_per = float(steady[design.model.velocity_index])
         except np.linalg.LinAlgError:
             per = 0.0
@@ -286,7 +284,7 @@ def monitor_from(values: Dict[str, Any], design: ObserverDesign,
                            consistency_ratio=values['monitor.consistency_ratio'],
                            velocity_std=prediction.velocity_std, shares=source_shares,
                            mean_std=() if mean_std is None else
-                           tuple(float(x) for x in mean_std), torque_signature=signature,
+                           tuple(float(x) for x in mean_std),
                            velocity_per_torque=velocity_per)
 
 
