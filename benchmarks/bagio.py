@@ -42,10 +42,9 @@ import time
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+from dcmotor_observer.io.bag import BagReader, BagWriter, joint_state
 
-from dcmotor_observer.io.bag import BagReader, BagWriter, joint_state  # noqa: E402
+HERE = os.path.dirname(os.path.abspath(__file__))
 
 FLOAT = 'std_msgs/msg/Float64'
 JOINT = 'sensor_msgs/msg/JointState'
@@ -136,21 +135,19 @@ def _status(key: str) -> float:
 
 def columns_memory(path: str) -> dict:
     """Peak memory of (c), in a fresh process (RSS, and tracemalloc in a second pass)."""
-    code = (
-        'import json, sys, tracemalloc\n'
-        f'sys.path.insert(0, {ROOT!r})\n'
-        f'sys.path.insert(0, {os.path.dirname(os.path.abspath(__file__))!r})\n'
+    code = (  # run in this folder: -c puts it on sys.path, for import bagio
+        'import json, tracemalloc\n'
         'import bagio\n'
         'base = bagio._status("VmRSS")\n'
-        f'bagio.columns_read({path!r})\n'
+        f'bagio.columns_read({os.path.abspath(path)!r})\n'
         'peak = bagio._status("VmHWM")\n'
         'tracemalloc.start()\n'
-        f'bagio.columns_read({path!r})\n'
+        f'bagio.columns_read({os.path.abspath(path)!r})\n'
         'traced = tracemalloc.get_traced_memory()[1]\n'
         'print(json.dumps({"rss before [MB]": base, "peak rss [MB]": peak, '
         '"peak rss - rss before [MB]": peak - base, "tracemalloc peak [MB]": traced / 1e6}))\n')
     r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
-                       check=True, env=dict(os.environ, OPENBLAS_NUM_THREADS='1'))
+                       check=True, cwd=HERE, env=dict(os.environ, OPENBLAS_NUM_THREADS='1'))
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 

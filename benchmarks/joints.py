@@ -49,8 +49,6 @@ os.environ.setdefault('ROS_DOMAIN_ID', '94')
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-sys.path.insert(0, ROOT)
-sys.path.insert(0, HERE)
 
 from dcmotor_observer.entry import bound_threads  # noqa: E402 (before numpy loads)
 bound_threads()

@@ -59,7 +59,6 @@ CONFIG = os.path.join(ROOT, 'config', 'ctms_pm_motor.yaml')
 SERVO = os.path.join(ROOT, 'config', 'small_servo.yaml')  # the current in JointState.effort
 HELD = ('armature_current', 'armature_voltage')
 CLK_TCK = os.sysconf('SC_CLK_TCK')
-sys.path.insert(0, ROOT)  # the roles import the package from this checkout
 from dcmotor_observer.entry import bound_threads  # noqa: E402 (before numpy loads)
 bound_threads()
 import numpy as np  # noqa: E402, I100, I201
@@ -230,16 +229,15 @@ def one_run(dut: str, executor: str, rate: float, duration: float,
         cmd = [sys.executable, '-m', 'dcmotor_observer.entry', 'observer', '--executor',
                executor, '--ros-args', '--params-file', config] + extra
         topic = 'estimate'
-    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
-    dut_p = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+    dut_p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
     start_at = time.time() + warmup
     sink_p = subprocess.Popen(me + ['sink', '--topic', topic, '--seconds',
                                     str(warmup + duration + 3.5)],
-                              env=env, stdout=subprocess.PIPE, text=True)
+                              stdout=subprocess.PIPE, text=True)
     src_p = subprocess.Popen(me + ['source', '--rate', str(rate), '--duration', str(duration),
                                    '--start-at', repr(start_at)],
-                             env=env, stdout=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, text=True)
     try:
         time.sleep(max(0.0, start_at - time.time()))
         cpu0, w0 = cpu_seconds(dut_p.pid), time.monotonic()

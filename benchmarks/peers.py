@@ -298,6 +298,26 @@ class Pick:
     flat: Dict[str, str] = field(default_factory=dict)
 
 
+def _best(axes, value):
+    """Return the grid point with the lowest score and that score (None, inf: none finite)."""
+    best, best_v = None, math.inf
+    for point in itertools.product(*axes):
+        v = value(point)
+        if v < best_v:
+            best, best_v = point, v
+    return best, best_v
+
+
+def _plateau(ok: List[bool], j: int) -> Tuple[int, int]:
+    """Return the first and last index of the run of ok values around index j."""
+    a, b = j, j
+    while a > 0 and ok[a - 1]:
+        a -= 1
+    while b < len(ok) - 1 and ok[b + 1]:
+        b += 1
+    return a, b
+
+
 def grid_search(score: Callable[..., float], grids: Sequence[LogGrid],
                 max_extensions: int = 4, extend_by: int = 4, flat: float = 1e-3) -> Pick:
     """Minimise ``score(*values)`` over the product of log grids; every pick interior.
@@ -329,24 +349,15 @@ def grid_search(score: Callable[..., float], grids: Sequence[LogGrid],
 
     while True:
         axes = [g.values() for g in grids]
-        best, best_v = None, math.inf
-        for point in itertools.product(*axes):
-            v = value(point)
-            if v < best_v:
-                best, best_v = point, v
+        best, best_v = _best(axes, value)
         if best is None:
             raise EdgeError('no point of the grid ' + ', '.join(
                 f'{g.name} {g.lo:.3g}..{g.hi:.3g}' for g in grids) + ' gave a finite score')
         pick, flats, extend = list(best), {}, []
         for i, (g, ax) in enumerate(zip(grids, axes)):
             line = [value(best[:i] + (x,) + best[i + 1:]) for x in ax]
-            ok = [v <= best_v + flat * abs(best_v) for v in line]
-            j = ax.index(best[i])
-            a, b = j, j
-            while a > 0 and ok[a - 1]:
-                a -= 1
-            while b < len(ax) - 1 and ok[b + 1]:
-                b += 1
+            a, b = _plateau([v <= best_v + flat * abs(best_v) for v in line],
+                            ax.index(best[i]))
             for side, at_end, inner in ((-1, a == 0, b), (1, b == len(ax) - 1, a)):
                 if not at_end:
                     continue

@@ -46,7 +46,6 @@ import tempfile
 import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
 
 FLOAT = 'std_msgs/msg/Float64'
 JOINT = 'sensor_msgs/msg/JointState'
@@ -98,7 +97,6 @@ def write_bag(config: str, seconds: float, path: str, start_ns: int = START) -> 
 
 _CHILD = r'''
 import json, os, sys, time
-sys.path.insert(0, {root!r})
 def status(key):  # VmRSS now, VmHWM its peak (ru_maxrss would count the parent's, forked)
     with open('/proc/self/status') as f:
         for line in f:
@@ -110,7 +108,7 @@ from dcmotor_observer.commands.replay import replay
 import numpy, scipy.linalg, scipy.signal  # noqa: imports not timed
 base = status('VmRSS')
 t0 = time.perf_counter()
-res = {{}}
+res = {}
 if what == 'mcap':
     n = 0
     mcap = next(os.path.join(bag, f) for f in sorted(os.listdir(bag)) if f.endswith('.mcap'))
@@ -120,8 +118,8 @@ if what == 'mcap':
     res['messages'] = n
 else:
     s = replay(bag, out, None, plots=False, progress=False, method=what)
-    res.update({{k: s[k] for k in ('samples_estimated', 'messages_read', 'skipped',
-                                   'read_path', 'time [s]', 'time_shares', 'elapsed [s]')}})
+    res.update({k: s[k] for k in ('samples_estimated', 'messages_read', 'skipped',
+                                   'read_path', 'time [s]', 'time_shares', 'elapsed [s]')})
 res['wall [s]'] = time.perf_counter() - t0
 peak = status('VmHWM')
 res['peak_rss [MB]'] = peak / 1e6
@@ -131,9 +129,8 @@ print(json.dumps(res))
 
 
 def _child(what: str, bag: str, out: str) -> dict:
-    code = _CHILD.format(root=ROOT)
     env = dict(os.environ, OPENBLAS_NUM_THREADS='1')
-    r = subprocess.run([sys.executable, '-c', code, what, bag, out], capture_output=True,
+    r = subprocess.run([sys.executable, '-c', _CHILD, what, bag, out], capture_output=True,
                        text=True, env=env, check=False)
     if r.returncode != 0:
         raise RuntimeError(f'{what}: {r.stderr.strip()[-2000:]}')

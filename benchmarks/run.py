@@ -74,8 +74,6 @@ from typing import Dict, List, Optional
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-sys.path.insert(0, ROOT)
-sys.path.insert(0, HERE)
 from dcmotor_observer.entry import bound_threads  # noqa: E402 (before numpy loads)
 bound_threads()
 
@@ -84,7 +82,8 @@ import peers  # noqa: E402
 from scipy.linalg import expm  # noqa: E402
 
 from dcmotor_observer.commands.identify_bag import seed_values  # noqa: E402
-from dcmotor_observer.estimation.estimator import Estimator, OutlierGate  # noqa: E402
+from dcmotor_observer.estimation.checks import OutlierGate  # noqa: E402
+from dcmotor_observer.estimation.estimator import Estimator  # noqa: E402
 from dcmotor_observer.identify.fit import identify  # noqa: E402
 from dcmotor_observer.model.motors import make_observer_model  # noqa: E402
 from dcmotor_observer.model.noise import inputs_for  # noqa: E402
@@ -294,7 +293,7 @@ def _gated(cfg, run) -> Dict[str, np.ndarray]:
     gate = OutlierGate([k for k in sig if k.endswith('current')],
                        cfg.limits.current_outlier_threshold, cfg.sensors.current_noise_std)
     if gate.signals:
-        gate.gate_block(sig, np.arange(len(run.t)), True)
+        gate.screen_run(sig, True)
     return sig
 
 
@@ -716,7 +715,6 @@ def tuning_speed(quick: bool) -> dict:
     out = {'configs': per_config}
     seconds = 5.0 if quick else 20.0
     servo = os.path.join(ROOT, 'config', 'small_servo.yaml')
-    env = dict(os.environ, PYTHONPATH=ROOT + os.pathsep + os.environ.get('PYTHONPATH', ''))
     with tempfile.TemporaryDirectory() as tmp:
         train, test = os.path.join(tmp, 'train'), os.path.join(tmp, 'test')
         record(servo, seconds, train)
@@ -725,7 +723,7 @@ def tuning_speed(quick: bool) -> dict:
 
         def cli(*args):
             t0 = time.perf_counter()
-            r = subprocess.run([sys.executable, '-m', 'dcmotor_observer', *args], env=env,
+            r = subprocess.run([sys.executable, '-m', 'dcmotor_observer', *args],
                                capture_output=True, text=True)
             if r.returncode != 0:
                 raise RuntimeError(f'{args[0]} failed: {r.stderr[-2000:]}')

@@ -32,7 +32,6 @@ import sys
 import time
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from dcmotor_observer.entry import bound_threads  # noqa: E402 (before numpy loads)
 bound_threads()
 

@@ -23,6 +23,7 @@ when they load.
 import ast
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -44,27 +45,9 @@ UPWARD = {
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 60
 MAX_COMPLEXITY = 15
-MODULES_OVER = {'io/bag.py': 1854, 'identify/fit.py': 1196, 'estimation/estimator.py': 787,
-                'model/motors.py': 717,
-                'sim/simulation.py': 646}
-FUNCTIONS_OVER = {
-    'identify/fit.py:_regular': 79, 'identify/fit.py:_prepare': 79,
-    'identify/fit.py:_mechanics': 157, 'identify/fit.py:_electrics': 116,
-    'identify/fit.py:_observer_noise': 115, 'model/motors.py:_field': 62,
-    'model/contraction.py:certify': 86, 'model/tuning.py:_refine': 64,
-    'model/tuning.py:_auto_gain': 75,
-    'nodes/observer_node.py:__init__': 76, 'nodes/observer_node.py:_on_set_parameters': 62,
-    'tools/demo.py:run_demo': 81,
-    'estimation/estimator.py:process': 71, 'io/bag.py:_streamed': 69,
-    'io/bag.py:_columns_fast': 61, 'io/bag.py:_emit': 62, 'commands/cli.py:parser': 74,
-    'io/csvtext.py:format_g10': 71, 'commands/replay.py:replay': 101,
-    'commands/identify_bag.py:identify_bag': 87, 'commands/fleet.py:run_fleet': 69}
-COMPLEX = {'commands/identify_bag.py:identify_bag': 16, 'identify/fit.py:_mechanics': 30,
-           'identify/fit.py:_observer_noise': 22, 'io/bag.py:_read_summary': 18,
-           'io/bag.py:BagReader._streamed': 20,
-           'model/motors.py:MotorParameters.__post_init__': 17,
-           'model/tuning.py:_auto_gain': 17,
-           'params/paramfile.py:check_value': 24, 'tools/demo.py:run_demo': 16}
+MODULES_OVER: dict = {}
+FUNCTIONS_OVER: dict = {}
+COMPLEX: dict = {}
 
 
 def _modules():
@@ -191,6 +174,113 @@ def _functions(tree):
             elif isinstance(child, ast.ClassDef):
                 yield from walk(child, prefix + child.name + '.')
     yield from walk(tree, '')
+
+
+# Twin names: X beside X_one / X_block / X_fast ... (or X and Xs) in one class or module.
+# Each such group is a driver over one definition (a member calls another), or its
+# members all call the one definition named here: no rule is written twice.
+_TWIN = re.compile(r'^_?(?P<stem>[a-z0-9_]+?)_(one|block|blocks|many|fast|slow|batch|single|'
+                   r'scalar|array|arrays|vector|run)$')
+SHARED = {
+    'model/design.py:ObserverDesign.physical': '_load_torque',
+    'model/motors.py:ObserverModel.physical': 'physical',  # SignalMaps.physical over xp
+    'model/system.py:OutputInjectionSystem.g': 'g_columns',  # the injection over xp
+    'estimation/checks.py:OutlierGate.screen': 'outlier',  # the gate's one formula
+    'estimation/timing.py:Clock.time': 'periods',  # the regular clock's one count
+    'io/cdr.py:float64_value': 'FLOAT64_DATA',  # Float64's layout, one message or rows
+}
+# The one second implementation allowed: the columnar reader of MCAP chunks (the replay's
+# speed), beside the message-by-message one; the test that holds them equal.
+FAST_PATHS = {
+    'io/column_read.py:_ColumnReading.columns': ('test_bagio.py',
+                                                 'test_columns_equal_messages_on_our_bags'),
+}
+
+
+def _calls(f):
+    """Return the names f calls: ('own', name) for self.name / cls.name / name, else name.
+
+    The module constants it reads (UPPER_CASE names) count too: a layout shared as data.
+    """
+    out = set()
+    for c in ast.walk(f):
+        if isinstance(c, ast.Name) and c.id.isupper() and isinstance(c.ctx, ast.Load):
+            out.add(c.id)
+        if isinstance(c, ast.Call):
+            if isinstance(c.func, ast.Name):
+                out.add(('own', c.func.id))
+            elif isinstance(c.func, ast.Attribute):
+                own = isinstance(c.func.value, ast.Name) and c.func.value.id in ('self', 'cls')
+                out.add(('own', c.func.attr) if own else c.func.attr)
+    return out
+
+
+def _twins(tree):
+    """Yield (scope, stem, {name: called names}) of every group of twin names."""
+    scopes = [tree] + [n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)]
+    for scope in scopes:
+        funcs = [f for f in scope.body if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))]
+        stems = {}
+        for f in funcs:
+            m = _TWIN.match(f.name)
+            stems[f.name] = m.group('stem') if m else f.name.lstrip('_')
+        singular = set(stems.values())
+        groups = {}
+        for f in funcs:
+            stem = stems[f.name]
+            stem = stem[:-1] if stem.endswith('s') and stem[:-1] in singular else stem
+            groups.setdefault(stem, {})[f.name] = _calls(f)
+        for stem, members in groups.items():
+            if len(members) > 1:
+                yield getattr(scope, 'name', ''), stem, members
+
+
+def _leaves(members):
+    """Return the members that call no other member: the definitions of the group."""
+    return sorted(n for n, calls in members.items()
+                  if not {('own', m) for m in members if m != n} & calls)
+
+
+def test_no_rule_is_written_twice_under_twin_names():
+    """A name pair like step / step_one is one definition and its driver, never two."""
+    wrong, used = [], set()
+    for rel, _, path in _modules():
+        rel = rel.replace(os.sep, '/')
+        for scope, stem, members in _twins(ast.parse(open(path).read())):
+            leaves = _leaves(members)
+            if len(leaves) <= 1:
+                continue  # one definition, the others drive it
+            key = f'{rel}:{scope + "." if scope else ""}{stem}'
+            used.add(key)
+            if key in FAST_PATHS:
+                test_file, test_name = FAST_PATHS[key]
+                source = open(os.path.join(ROOT, 'test', test_file)).read()
+                if f'def {test_name}(' not in source:
+                    wrong.append(f'{key}: the test {test_file}::{test_name} is gone')
+                continue
+            shared = SHARED.get(key)
+            if shared is None or not all(shared in {c[1] if isinstance(c, tuple) else c
+                                                    for c in members[n]} for n in leaves):
+                wrong.append(f'{key}: {sorted(leaves)} call no common definition'
+                             + (f' ({shared!r} declared)' if shared else ''))
+    assert not wrong, '\n'.join(wrong)
+    assert used == set(SHARED) | set(FAST_PATHS), used ^ (set(SHARED) | set(FAST_PATHS))
+
+
+def test_the_twin_rule_names_a_second_implementation():
+    """Two drivers that each write the rule out are named; a shared formula passes."""
+    twice = ast.parse('class A:\n def check(self, x):\n  return x > 1\n'
+                      ' def check_one(self, x):\n  return x > 1\n')
+    (_, stem, members), = _twins(twice)
+    assert stem == 'check' and _leaves(members) == ['check', 'check_one']
+    once = ast.parse('class A:\n def check(self, x):\n  return self.check_one(x)\n'
+                     ' def check_one(self, x):\n  return x > 1\n')
+    (_, _, members), = _twins(once)
+    assert _leaves(members) == ['check_one']
+    dispatch = ast.parse('def f(x):\n return f_fast(x) if x else f_slow(x)\n'
+                         'def f_fast(x):\n return 1\ndef f_slow(x):\n return 1\n')
+    (_, _, members), = _twins(dispatch)
+    assert _leaves(members) == ['f_fast', 'f_slow']
 
 
 def test_modules_and_functions_stay_within_their_size():

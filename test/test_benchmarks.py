@@ -25,12 +25,10 @@ import subprocess
 import sys
 
 import numpy as np
+import peers  # benchmarks/ (setup.cfg: pytest's pythonpath)
 import pytest
 
 from conftest import ROOT
-
-sys.path.insert(0, os.path.join(ROOT, 'benchmarks'))
-import peers  # noqa: E402, I100
 
 pytest.importorskip('filterpy')
 

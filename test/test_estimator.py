@@ -120,13 +120,13 @@ def test_counts_accumulate():
 
 
 def test_a_missing_signal_is_a_counted_skip_in_both_paths():
-    """Issue: process() raised KeyError where process_one() skipped."""
+    """Issue: process() raised KeyError where update() skipped."""
     s = _sig(3)
     del s['armature_voltage']
     r = _est().process(s)
     assert [x for _, x in r.skipped] == ['missing:armature_voltage'] * 3
     one = _est()
-    assert one.process_one({k: float(v[0]) for k, v in s.items()}) is None
+    assert one.update({k: float(v[0]) for k, v in s.items()}) is None
     assert one.last_skip == 'missing:armature_voltage'
 
 
@@ -138,7 +138,7 @@ def test_an_overflowing_estimate_is_skipped_in_both_paths_never_published():
     r = batch.process(sig)
     for v in r.physical.values():
         assert np.all(np.isfinite(v))
-    ones = [one.process_one({k: float(v[i]) for k, v in sig.items()}) for i in range(2)]
+    ones = [one.update({k: float(v[i]) for k, v in sig.items()}) for i in range(2)]
     assert [i for i, x in enumerate(ones) if x is not None] == list(r.index)
     assert batch.counts.skipped == one.counts.skipped
 
@@ -150,7 +150,7 @@ def test_after_a_nonfinite_state_the_batch_restarts_as_live_does():
            'armature_current': np.full(n, 0.5), 'armature_voltage': np.full(n, 6.0)}
     batch, one = _est(max_abs_position=1e308), _est(max_abs_position=1e308)
     r = batch.process(sig)
-    ones = [one.process_one({k: float(v[i]) for k, v in sig.items()}) for i in range(n)]
+    ones = [one.update({k: float(v[i]) for k, v in sig.items()}) for i in range(n)]
     assert [i for i, x in enumerate(ones) if x is not None] == list(r.index)
     assert batch.counts.skipped == one.counts.skipped
     assert batch.events == one.events
@@ -193,11 +193,11 @@ def test_an_overflowing_single_sample_estimate_is_skipped_and_restarted_not_rais
     # math.exp raises OverflowError where numpy gives inf: the live path must not raise
     e = _est(SERIES)
     s = {'t': 0.0, 'position': 0.0, 'armature_current': 1.0, 'armature_voltage': 1.0}
-    assert e.process_one(s) is not None
+    assert e.update(s) is not None
     e.observer.x = [0.0, 5000.0, 0.0]  # ln|i| estimate far off: exp(...) overflows
-    assert e.process_one(dict(s, t=1e-3)) is None
+    assert e.update(dict(s, t=1e-3)) is None
     assert e.counts.skipped['nonfinite_estimate'] == 1
-    assert e.process_one(dict(s, t=2e-3)) is not None and e.events['init'] == 2
+    assert e.update(dict(s, t=2e-3)) is not None and e.events['init'] == 2
 
 
 def test_assembler_holds_latest_and_reports_missing_or_stale():
@@ -267,7 +267,7 @@ values = st.one_of(st.floats(-10, 10), st.just(np.nan), st.just(1e9), st.just(0.
                         (SERVO, 'current_fed'), (SERVO, 'current_filtered')]),
        st.integers(1, 30), st.booleans(), st.data())
 def test_property_the_batch_equals_the_single_sample_definition(pm, n, gate, data):
-    """process_one (the live node) and process (the replay): same skips, events, estimates.
+    """update (the live node) and process (the replay): same skips, events, estimates.
 
     The fuzzing reaches overflows (large voltages, tiny series currents, positions near
     the float limit), gaps, loops, duplicates, and current outliers with the gate on.
@@ -282,7 +282,7 @@ def test_property_the_batch_equals_the_single_sample_definition(pm, n, gate, dat
     for name in batch_e.required:
         sig[name] = data.draw(arrays(np.float64, n, elements=values))
     r = batch_e.process(sig)
-    ones = [one_e.process_one({k: float(v[i]) for k, v in sig.items()}) for i in range(n)]
+    ones = [one_e.update({k: float(v[i]) for k, v in sig.items()}) for i in range(n)]
     assert [i for i, x in enumerate(ones) if x is not None] == list(r.index)
     assert batch_e.counts.skipped == one_e.counts.skipped
     assert batch_e.events == one_e.events

@@ -184,15 +184,16 @@ def test_times_must_increase():
 @given(st.integers(1, 200_000_000), st.sampled_from(['paper', 'stiff']))
 def test_property_grid_discretisation_equals_expm_at_any_dt(dt_ns, case):
     """Jittered live dts: R(k grid) exp(H d) by its Taylor series equals the exact expm."""
-    from dcmotor_observer.model.observer import _Discretisation, foh_rows
+    from dcmotor_observer.model.observer import Discretisation, foh_rows
     m = make_observer_model(CTMS)
     gains = m.paper_gains if case == 'paper' else (4e5, 3e5)  # |H| large: the exact fallback
     obs = ObserverDesign(m, gains=gains).make_observer()
-    disc = _Discretisation(obs.M, 16)
+    disc = Discretisation(obs.M, 16)
     exact = foh_rows(obs.M, np.array([dt_ns * 1e-9]))[0]
     # expm itself is accurate to about eps ||M dt|| (scaling and squaring): the tolerance
     tol = 1e-14 * max(1.0, np.linalg.norm(obs.M, 2) * dt_ns * 1e-9) * np.abs(exact).max()
-    for R in (disc.rows(np.array([dt_ns]))[0], disc.row_one(dt_ns)):
+    P, pw = disc.poly_one(dt_ns)  # the live step's form: R(dt) = sum_j d^j P_j
+    for R in (disc.rows(np.array([dt_ns]))[0], P if pw is None else np.tensordot(pw, P, 1)):
         assert np.allclose(R, exact, rtol=0, atol=tol)
 
 

@@ -84,7 +84,7 @@ def _all_parameters(client_node, target, ros):
 
 def test_every_listed_parameter_has_a_value_and_a_dump_loads_back(ros, tmp_path):
     """As ros2 param dump does: list, get all at once; write the file; a fresh node
-    started from it has the same parameters."""
+    started from it has the same parameters, and its dump is the same file."""
     from rclpy.parameter import parameter_value_to_python
     obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
     client = Node('test_dump_client')
@@ -114,9 +114,44 @@ def test_every_listed_parameter_has_a_value_and_a_dump_loads_back(ros, tmp_path)
     got2 = dict(zip(names2, (parameter_value_to_python(v) for v in values2)))
     for k, v in dumped.items():  # the empty lists of the file stay empty lists
         assert (list(got2[k]) if isinstance(got2[k], (list, tuple)) else got2[k]) == v, k
+    again = {k: (list(v) if isinstance(v, (list, tuple)) else v) for k, v in got2.items()
+             if k in paramfile.SCHEMA}
+    assert paramfile.dump_values(again, section='/observer') == path.read_text()  # twice
     assert {n: v.type for n, v in zip(names2, values2) if n in lists} == lists
     assert 'Traceback' not in out
     client.destroy_node()
+
+
+def test_loading_a_nodes_own_dump_changes_nothing_and_rebuilds_nothing(ros):
+    """As ros2 param load does with a dump: every parameter in one SetParameters request,
+    which rclpy checks one parameter at a time. The six-joint node takes every runtime one
+    (rclpy itself refuses the read-only ones), and no joint rebuilds or retunes (the
+    certificates are the same objects). A changed value is still applied."""
+    from rcl_interfaces.srv import SetParameters
+    obs = ObserverNode(parameter_overrides=overrides('six_joint_arm.yaml'))
+    client = Node('test_load_client')
+    for n in (obs, client):
+        ros.add_node(n)
+    names, values = _all_parameters(client, 'observer', ros)
+    certs = {j: ch.cert for j, ch in obs.channels.items()}
+    setter = client.create_client(SetParameters, '/observer/set_parameters')
+    assert wait_for_service(setter, ros)
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    request = SetParameters.Request(parameters=[
+        ParameterMsg(name=n, value=v) for n, v in zip(names, values) if n != 'use_sim_time'])
+    results = call(setter, request, ros).results
+    assert len(results) == len(request.parameters)
+    refused = [r.reason for r in results if not r.successful]
+    # rclpy refuses read-only parameters before any node code runs (as for every node)
+    assert all(r.startswith('Trying to set a read-only parameter') for r in refused), refused
+    assert sum(r.successful for r in results) > 100  # the runtime ones of six joints
+    assert all(ch.cert is certs[j] for j, ch in obs.channels.items())
+    name = 'elbow_joint.observer.disturbance_torque'
+    old = obs.get_parameter(name).value
+    assert obs.set_parameters([Parameter(name, value=2 * old)])[0].successful
+    assert obs.get_parameter(name).value == 2 * old
+    client.destroy_node()
+    obs.destroy_node()
 
 
 def test_the_simulator_applies_motor_changes_at_runtime_and_refuses_read_only_ones(ros):

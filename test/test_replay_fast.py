@@ -532,11 +532,7 @@ def test_replay_equals_the_per_message_replay_on_a_messy_bag(tmp_path, monkeypat
 
 def test_the_benchmarks_bag_is_the_recorders(tmp_path):
     """benchmarks/replay_speed.py writes with write_columns what record() writes."""
-    sys.path.insert(0, os.path.join(ROOT, 'benchmarks'))
-    try:
-        import replay_speed
-    finally:
-        sys.path.pop(0)
+    import replay_speed  # benchmarks/ (setup.cfg: pytest's pythonpath)
     from dcmotor_observer.commands.record import record
     for name in ('ctms_pm_motor.yaml', 'small_servo.yaml'):
         a, b = tmp_path / f'rec_{name}', tmp_path / f'cols_{name}'

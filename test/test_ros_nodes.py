@@ -596,12 +596,35 @@ def test_a_looping_player_resets_the_observer(ros, tmp_path):
         n.destroy_node()
 
 
+def test_a_sample_period_beyond_the_holds_reach_is_a_warning_live(ros):
+    """The series motor sampled every 0.2 s, beyond a quarter of its Lt/Rt = 0.127 s: the
+    diagnostics WARN and name the spacing."""
+    slow = dict(observer__sample_period=0.2, limits__max_gap=1.0, simulator__rate=5.0)
+    sim = SimulatorNode(parameter_overrides=overrides('series_chiasson_mehta.yaml', **slow))
+    obs = ObserverNode(parameter_overrides=overrides('series_chiasson_mehta.yaml', **slow))
+    lis = Listener()
+    for n in (sim, obs, lis):
+        ros.add_node(n)
+    assert spin_until(ros, lambda: obs.estimator.accepted >= 4, 30.0)
+    obs.publish_diagnostics()
+    assert spin_until(ros, lambda: any('velocity observer' in d.name for d in lis.diags), 10.0)
+    said = [d for d in lis.diags if 'velocity observer' in d.name and
+            'observer.sample_period: 0.2 s is longer than 0.0318 s' in d.message]
+    assert said and said[-1].level == DiagnosticStatus.WARN, [d.message for d in lis.diags]
+    for n in (sim, obs, lis):
+        n.destroy_node()
+
+
 def test_a_wrong_model_is_reported_live(ros):
     """CTMS, simulator and observer in one executor: nominal, the diagnostics report no
     inconsistency; the simulated motor's inertia doubled at runtime (the observer's file
     unchanged), the velocity error grows far beyond the prediction and the diagnostics
     go to WARN saying the model does not fit the measurements."""
-    sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
+    # a third of real time: three nodes in one executor keep up on a loaded machine (the
+    # Float64 voltage has no stamp: a drive overloaded enough to lose messages pairs a
+    # JointState with another sample's voltage, which the monitor rightly reports)
+    sim = SimulatorNode(parameter_overrides=overrides('ctms_pm_motor.yaml',
+                                                      simulator__speed=0.3))
     obs = ObserverNode(parameter_overrides=overrides('ctms_pm_motor.yaml'))
     lis = Listener()
     for n in (sim, obs, lis):
@@ -617,6 +640,7 @@ def test_a_wrong_model_is_reported_live(ros):
     _, err = lis.matched_error()
     assert np.sqrt(np.mean(err[-1000:] ** 2)) < 10 * predicted
     assert lis.diags and not found(), [d.message for d in lis.diags]
+    assert not any("quarter of the motor's time constant" in d.message for d in lis.diags)
     inertia = sim.get_parameter('motor.inertia').value
     assert sim.set_parameters([Parameter('motor.inertia', value=2 * inertia)])[0].successful
     start = obs.estimator.accepted

@@ -53,7 +53,7 @@ def test_field_motor_on_topics_is_triggered_by_the_armature_current():
     s.scalar('field_current', 1.0, 0)
     sample = s.scalar('armature_current', 20.0, 1000)
     assert sample['t'] == 1e-6 and sample['field_current'] == 1.0
-    assert s.process_one(sample) is not None
+    assert s.update(sample) is not None
 
 
 def test_current_from_the_effort_gives_stamped_samples():
@@ -72,7 +72,7 @@ def test_reconfigure_applies_new_limits_and_the_period_counters_count():
     for k in range(5):
         s.scalar('armature_current', 0.1, k)
         s.scalar('armature_voltage', 1.0, k)
-        s.process_one(s.joint_state(k * 10 ** 6 + 1, ['motor_joint'], [0.0], [], k))
+        s.update(s.joint_state(k * 10 ** 6 + 1, ['motor_joint'], [0.0], [], k))
     period = s.take_period()
     assert period['accepted'] == 5 and s.take_period() == {}
     cfg = build(dict(load_config(config_path('ctms_pm_motor.yaml')).values,
@@ -80,7 +80,7 @@ def test_reconfigure_applies_new_limits_and_the_period_counters_count():
     s.reconfigure(**cfg.estimation())
     s.scalar('armature_current', 0.1, 9)
     s.scalar('armature_voltage', 1.0, 9)
-    assert s.process_one(s.joint_state(9 * 10 ** 6, ['motor_joint'], [1.0], [], 9)) is None
+    assert s.update(s.joint_state(9 * 10 ** 6, ['motor_joint'], [1.0], [], 9)) is None
     assert s.take_period() == {'out_of_range:position': 1}
 
 
@@ -107,7 +107,7 @@ def test_property_fuzzed_messages_never_crash_nor_give_nonfinite(evs, name):
             sample = s.scalar(ev[0], ev[1], rx)
         if sample is not None:
             produced += 1
-            phys = s.process_one(sample)
+            phys = s.update(sample)
             if phys is not None:
                 accepted += 1
                 assert all(np.isfinite(v) for v in phys.values())

@@ -16,7 +16,9 @@
 """The verbs and what they run.
 
 :mod:`.cli` (argparse only), record, replay, fleet, identify on a bag; the samples of a
-bag (:mod:`.bagsamples`, shared by replay and identify) and the plots. Layer 4.
+bag (:mod:`.bagsamples`, shared by replay and identify) and the plots. But for the cli,
+which dispatches the verbs, no command imports another (the fleet is handed the replay by
+the verb). Layer 4.
 """
 
 __all__ = ['bagsamples', 'cli', 'fleet', 'identify_bag', 'plots', 'record', 'replay']

@@ -59,14 +59,6 @@ def _matrix_lines(name: str, M) -> List[str]:
     return lines
 
 
-# what the certificate means for sampled data when the injection g(y, u) is nonlinear
-SAMPLED_NONLINEAR = (
-    'the injection g(y, u) is nonlinear and taken linear between samples: the '
-    'certificate is the continuous-time one, met as the spacing shrinks (measured on '
-    'series_chiasson_mehta.yaml: to 0.1 s spacing the error norm never grew; at 0.2 s it '
-    'reached 1.25 x its start); linear models step exactly at any spacing')
-
-
 def certificate_fields(cert) -> dict:
     """Return the JSON fields shared by ``tune`` and ``analyze``."""
     d = cert.to_dict()
@@ -183,7 +175,7 @@ def _write_tuned(path: str, params: dict, cfgs: dict, out: str) -> None:
 
 
 def _tune_one(cfg, args) -> int:
-    from ..estimation.report import disturbance_report, noise_report
+    from ..estimation.report import disturbance_report, noise_report, sampled_data
     d = cfg.design
     cert = d.certificate()
     s = d.system
@@ -201,8 +193,7 @@ def _tune_one(cfg, args) -> int:
     fields.update(noise_report(cfg))
     fields.update(disturbance_report(cfg, cert))
     fields['warnings'] = list(cfg.warnings)
-    if not s.linear:
-        fields['sampled_data'] = SAMPLED_NONLINEAR
+    fields['sampled_data'] = sampled_data(cfg.design, cfg.limits.sample_period)
     _emit(fields, args.json, print_certificate)
     return 0 if cert.contracting or cfg['observer.allow_non_contracting'] else 1
 
@@ -359,7 +350,7 @@ def _replay(args) -> int:
         return 0
     results = run_fleet(bags, args.out, args.jobs, args.config, args.node, args.joint_topic,
                         plots=not args.no_plots, progress=not args.no_progress,
-                        joints=joints, single=single)
+                        joints=joints, single=single, replay_one=replay)
     if args.json:
         json.dump(jsonable(results), sys.stdout, indent=2, allow_nan=False)
         sys.stdout.write('\n')
@@ -387,12 +378,8 @@ def _identify(args) -> int:
     return 0
 
 
-def parser() -> argparse.ArgumentParser:
-    """Return the argument parser of every verb."""
-    p = argparse.ArgumentParser(prog='python -m dcmotor_observer',
-                                description='Contraction-certified DC motor velocity '
-                                            'observers (all values SI).')
-    sub = p.add_subparsers(dest='verb', required=True)
+def _add_tune(sub) -> None:
+    """Add the ``tune`` verb."""
     t = sub.add_parser('tune', help='certificate, disturbance bound and noise prediction')
     t.add_argument('config', help='ROS 2 parameter file (config/*.yaml, or a shipped name)')
     t.add_argument('--node', default='observer', help='node section to read besides /**')
@@ -401,6 +388,10 @@ def parser() -> argparse.ArgumentParser:
     t.add_argument('--write', metavar='FILE', help='also write the file with the tuned gains '
                    '(observer.tuned_*), which then loads without tuning')
     t.set_defaults(func=_tune)
+
+
+def _add_analyze(sub) -> None:
+    """Add the ``analyze`` verb."""
     a = sub.add_parser('analyze', help='certificate of any square matrix')
     a.add_argument('--matrix', required=True, help="JSON, e.g. '[[-1, 20], [0, -2]]'")
     a.add_argument('--norm', default='spectral', choices=NORMS)
@@ -409,6 +400,10 @@ def parser() -> argparse.ArgumentParser:
     a.add_argument('--dt', type=float, help='sample period [s] for the discrete check')
     a.add_argument('--json', action='store_true')
     a.set_defaults(func=_analyze)
+
+
+def _add_simulate(sub) -> None:
+    """Add the ``simulate`` verb."""
     s = sub.add_parser('simulate', help='simulate plant and observer')
     s.add_argument('config')
     s.add_argument('--node', default='observer')
@@ -419,6 +414,10 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument('--no-plots', action='store_true')
     s.add_argument('--json', action='store_true')
     s.set_defaults(func=_simulate)
+
+
+def _add_replay(sub) -> None:
+    """Add the ``replay`` verb (one bag, or several in parallel)."""
     r = sub.add_parser('replay', help='run the observer over a bag (folder or .mcap), or '
                                       'over several bags in parallel (see fleet.py)')
     r.add_argument('bag', nargs='+', metavar='BAG',
@@ -437,12 +436,20 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument('--jobs', type=int, default=None,
                    help='bags replayed at once (several bags; default: the number of cores)')
     r.set_defaults(func=_replay)
+
+
+def _add_record(sub) -> None:
+    """Add the ``record`` verb."""
     c = sub.add_parser('record', help='simulate and record the measured topics as a bag')
     c.add_argument('config')
     c.add_argument('--node', default='simulator')
     c.add_argument('--duration', type=float, required=True)
     c.add_argument('--out', required=True, help='bag folder to create')
     c.set_defaults(func=_record)
+
+
+def _add_identify(sub) -> None:
+    """Add the ``identify`` verb."""
     i = sub.add_parser('identify', help='identify the motor and noise from a bag')
     i.add_argument('bag')
     i.add_argument('--config', help='seed parameter file: the motor kind, the joint and '
@@ -460,6 +467,17 @@ def parser() -> argparse.ArgumentParser:
     i.add_argument('--node', default='observer')
     i.add_argument('--json', action='store_true')
     i.set_defaults(func=_identify)
+
+
+def parser() -> argparse.ArgumentParser:
+    """Return the argument parser of every verb."""
+    p = argparse.ArgumentParser(prog='python -m dcmotor_observer',
+                                description='Contraction-certified DC motor velocity '
+                                            'observers (all values SI).')
+    sub = p.add_subparsers(dest='verb', required=True)
+    for add in (_add_tune, _add_analyze, _add_simulate, _add_replay, _add_record,
+                _add_identify):
+        add(sub)
     return p
 
 

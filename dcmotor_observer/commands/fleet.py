@@ -15,16 +15,17 @@
 r"""Replay a fleet of bags in parallel processes: one output folder per bag, one table.
 
 ``replay BAG [BAG ...] --out DIR [--jobs N]`` with several bags, or with a folder of bags,
-replays each bag (:func:`~dcmotor_observer.commands.replay.replay`) in a process of its own, at
-most N at once (default: the number of cores this process may use), into
-``DIR/<bag name>/`` (``estimates``, ``replay.csv``, ``replay.png``, and ``summary.json``:
-the bag's summary, or its error), and prints a table: bag, status, samples, skipped,
-RMSE against the truth (when the bag has one), warnings, elapsed time and the job's peak
-memory. A bag that fails (unreadable, no usable sample, a crash of its process) is
-reported in the table and in its summary.json and does not stop the others; the exit
-status is then 2. Memory is bounded per job: the replay holds a block of messages and
-two blocks of estimates, whatever the bag's length (the table's peak RSS shows it), so N
-jobs need about N times that.
+replays each bag (:func:`~dcmotor_observer.commands.replay.replay`, which the verb hands
+to :func:`run_fleet`: the fleet does not import the replay) in a process of its own, at most N at
+once (default: the number of cores this process may use), into ``DIR/<bag name>/``
+(``estimates``, ``replay.csv``, ``replay.png``, and ``summary.json``: the bag's summary,
+or its error), and prints a table: bag, status, samples, skipped, RMSE against the truth
+(when the bag has one), warnings, elapsed time and the job's peak memory. A bag that
+fails (unreadable, no usable sample, a crash of its process) is reported in the table and
+in its summary.json and does not stop the others; the exit status is then 2. Memory is
+bounded per job: the replay holds a block of messages and two blocks of estimates,
+whatever the bag's length (the table's peak RSS shows it), so N jobs need about N times
+that.
 
 What is a bag: an .mcap file (also .mcap.zstd), or a folder with metadata.yaml (rosbag2's
 bag folder). Any other folder is a folder of bags: each of its entries that is a bag (an
@@ -66,7 +67,7 @@ import resource
 import sys
 import time
 import traceback
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 BAG_SUFFIXES = ('.mcap', '.mcap.zstd')
 
@@ -176,12 +177,11 @@ def _peak_rss() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024.0
 
 
-def _job(conn, bag: str, out: str, options: dict) -> None:
+def _job(conn, replay_one: Callable[..., dict], bag: str, out: str, options: dict) -> None:
     """Replay one bag (in its own process); send ('ok', summary) or ('failed', message)."""
-    from .replay import replay
     t0 = time.perf_counter()
     try:
-        s = replay(bag, out, progress=False, **options)
+        s = replay_one(bag, out, progress=False, **options)
         result = {'status': 'ok', **jsonable(s)}
     except Exception as e:  # any failure of one bag is reported, never fatal to the fleet
         kind = '' if isinstance(e, ValueError) else f'{type(e).__name__}: '
@@ -200,13 +200,60 @@ def _job(conn, bag: str, out: str, options: dict) -> None:
     conn.close()
 
 
-def _context():
-    """Return the process start method: a fork server with the replay imported once."""
+def _context(module: str):
+    """Return the process start method: a fork server with ``module`` imported once."""
     if 'forkserver' in multiprocessing.get_all_start_methods():
         ctx = multiprocessing.get_context('forkserver')
-        ctx.set_forkserver_preload(['dcmotor_observer.commands.replay'])
+        ctx.set_forkserver_preload([module])
         return ctx
     return multiprocessing.get_context('spawn')
+
+
+_Task = Tuple[str, Optional[str], str, str]  # (bag, joint, output folder, label)
+
+
+def _tasks(bags: Sequence[str], out: str, joints: Optional[Sequence[Sequence[Optional[str]]]],
+           single: bool) -> List[_Task]:
+    """Return one task per bag, or per joint of each bag (see :func:`run_fleet`)."""
+    names = out_names(bags)
+    joints = [[None]] * len(bags) if joints is None else [list(j) or [None] for j in joints]
+    tasks = []
+    for bag, name, js in zip(bags, names, joints):
+        for j in js:
+            where = out if single and j is not None else os.path.join(out, name)
+            where = os.path.join(where, j) if j is not None else where
+            tasks.append((bag, j, where, name if j is None else f'{name} {j}'))
+    return tasks
+
+
+def _start(ctx, replay_one: Callable[..., dict], task: _Task, options: dict):
+    """Start the process of one task; return (it, the pipe its result comes by)."""
+    bag, joint, where, label = task
+    rx, tx = ctx.Pipe(duplex=False)
+    p = ctx.Process(target=_job, args=(tx, replay_one, bag, where, {**options, 'joint': joint}),
+                    name=f'replay {label}')
+    p.start()
+    tx.close()
+    return p, rx
+
+
+def _result(p, rx, task: _Task) -> dict:
+    """Return the result of a finished task's process (a failure when it died without one)."""
+    res = None
+    try:
+        if rx.poll():
+            res = rx.recv()
+    except (EOFError, OSError):
+        res = None
+    p.join()
+    if res is None:
+        code = p.exitcode
+        why = f'killed by signal {-code}' if code is not None and code < 0 else \
+            f'exit status {code}'
+        res = {'status': 'failed', 'bag': task[0],
+               'error': f'the replay process died ({why}): out of memory?'}
+    res['bag'], res['joint'], res['out'] = task[0], task[1], task[2]
+    return res
 
 
 def run_fleet(bags: Sequence[str], out: str, jobs: Optional[int] = None,
@@ -214,9 +261,12 @@ def run_fleet(bags: Sequence[str], out: str, jobs: Optional[int] = None,
               joint_topic: str = '/joint_states', plots: bool = True,
               progress: bool = True,
               joints: Optional[Sequence[Sequence[Optional[str]]]] = None,
-              single: bool = False) -> List[dict]:
+              single: bool = False, *, replay_one: Callable[..., dict]) -> List[dict]:
     """Replay the bags in parallel processes into out/<name>/; return one result per task.
 
+    ``replay_one``: what replays one bag into a folder and returns its summary (the replay
+    verb passes :func:`~dcmotor_observer.commands.replay.replay`); it runs in the task's
+    process, its module imported once by the fork server.
     ``joints``: per bag, the joints of a many-joint parameter file to replay, each a task
     of its own into out/<name>/<joint>/ (``single``: one bag, into out/<joint>/); None
     (the default) is one task per bag. Each result: 'status' ('ok' or 'failed'), 'bag',
@@ -227,15 +277,8 @@ def run_fleet(bags: Sequence[str], out: str, jobs: Optional[int] = None,
     if jobs < 1:
         raise ValueError(f'--jobs: {jobs!r} must be an integer >= 1')
     options = {'config': config, 'node': node, 'joint_topic': joint_topic, 'plots': plots}
-    names = out_names(bags)
-    joints = [[None]] * len(bags) if joints is None else [list(j) or [None] for j in joints]
-    tasks = []  # (bag, joint, output folder, label)
-    for bag, name, js in zip(bags, names, joints):
-        for j in js:
-            where = out if single and j is not None else os.path.join(out, name)
-            where = os.path.join(where, j) if j is not None else where
-            tasks.append((bag, j, where, name if j is None else f'{name} {j}'))
-    ctx = _context()
+    tasks = _tasks(bags, out, joints, single)
+    ctx = _context(replay_one.__module__)
     todo = list(range(len(tasks)))
     running: Dict[object, Tuple[int, object, object]] = {}  # sentinel: (i, process, pipe)
     results: List[Optional[dict]] = [None] * len(tasks)
@@ -244,30 +287,11 @@ def run_fleet(bags: Sequence[str], out: str, jobs: Optional[int] = None,
         while todo or running:
             while todo and len(running) < jobs:
                 i = todo.pop(0)
-                bag, joint, where, label = tasks[i]
-                rx, tx = ctx.Pipe(duplex=False)
-                p = ctx.Process(target=_job, args=(tx, bag, where, {**options, 'joint': joint}),
-                                name=f'replay {label}')
-                p.start()
-                tx.close()
+                p, rx = _start(ctx, replay_one, tasks[i], options)
                 running[p.sentinel] = (i, p, rx)
             for sentinel in wait(list(running)):
                 i, p, rx = running.pop(sentinel)
-                res = None
-                try:
-                    if rx.poll():
-                        res = rx.recv()
-                except (EOFError, OSError):
-                    res = None
-                p.join()
-                if res is None:
-                    code = p.exitcode
-                    why = f'killed by signal {-code}' if code is not None and code < 0 else \
-                        f'exit status {code}'
-                    res = {'status': 'failed', 'bag': tasks[i][0],
-                           'error': f'the replay process died ({why}): out of memory?'}
-                res['bag'], res['joint'], res['out'] = tasks[i][0], tasks[i][1], tasks[i][2]
-                results[i] = res
+                results[i] = res = _result(p, rx, tasks[i])
                 done += 1
                 if progress:
                     sys.stderr.write(f'replay [{done}/{len(tasks)}] {tasks[i][3]}: '

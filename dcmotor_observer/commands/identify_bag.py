@@ -114,25 +114,20 @@ def _summary(result, cfg, prefix: str = '') -> Dict[str, object]:
     return s
 
 
-def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 'auto',
-                 hold_out: float = 0.25, joint_topic: str = '/joint_states',
-                 node: str = 'observer', joint: Optional[str] = None) -> dict:
-    """Identify from a bag and write the parameter file ``out``; return the summary."""
-    from ..io.bag import BagReader
-    reader = BagReader(bag)
-    types = reader.topics()
+def _wants_full(types, model: str) -> bool:
+    """Return whether to fit the full model: asked for, or auto with a voltage in the bag."""
     has_voltage = any(t.strip('/').split('/')[-1] == 'armature_voltage' for t in types)
-    want_full = model == 'full' or (model == 'auto' and has_voltage)
     if model == 'full' and not has_voltage:
         raise ValueError(f'--model full: the bag has no armature_voltage topic (it has '
                          f'{", ".join(sorted(types)) or "no topics"}); use --model '
                          'current_filtered')
-    params, used = params_for(reader, config, node, guess=True)
-    multi = is_multi(params)
-    if multi:
-        joints: List[Optional[str]] = [joint] if joint is not None else list(joints_of(params))
-    else:
-        joints = [joint]
+    return model == 'full' or (model == 'auto' and has_voltage)
+
+
+def _identify_joints(bag: str, config: Optional[str], node: str, joint_topic: str,
+                     joints: List[Optional[str]], want_full: bool, hold_out: float,
+                     multi: bool):
+    """Return ({joint: (identification, seed config)}, warnings, the last reader)."""
     results, warnings = {}, []
     for j in joints:
         samples, reader, seed, _ = read_samples(
@@ -144,14 +139,28 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
         except ValueError as e:
             raise ValueError(f'joint {j}: {e}' if multi else str(e)) from e
         warnings += [(f'joint {j}: {w}' if multi else w) for w in results[j][0].warnings]
-    warnings += list(reader.report.warnings)
-    if 'the shipped default' in used:  # the seed is a guess: so is what follows from it
-        seed_motor = next(iter(results.values()))[1].motor
-        warnings.append(f'no --config and no parameter file in the bag: the seed is {used}; '
-                        'J, the friction torques and the load torque follow from its torque '
-                        f'constant ({seed_motor.torque_constant:g} N*m/A), probably not your '
-                        "motor's (the velocity estimate depends only on K/J and Bv/J): give "
-                        "--config with your motor's type, torque constant and topics")
+    return results, warnings, reader
+
+
+def _guessed_seed(used: str, results: dict) -> List[str]:
+    """Return the warning that the seed is the shipped default (a guess), when it is."""
+    if 'the shipped default' not in used:
+        return []
+    seed_motor = next(iter(results.values()))[1].motor
+    return [f'no --config and no parameter file in the bag: the seed is {used}; '
+            'J, the friction torques and the load torque follow from its torque '
+            f'constant ({seed_motor.torque_constant:g} N*m/A), probably not your '
+            "motor's (the velocity estimate depends only on K/J and Bv/J): give "
+            "--config with your motor's type, torque constant and topics"]
+
+
+def _identified_values(params: dict, results: dict, joint: Optional[str], multi: bool):
+    """Return (the values to write, their configs, the comments): seed overlaid, built.
+
+    Many joints: the seed file with each joint's identified values in its section; one:
+    the seed's values that are not defaults, without gains, with the identified ones.
+    The output must start a node: it is built (tuned and certified) here.
+    """
     if multi:
         values = {k: v for k, v in params.items()
                   if not any(k == g or k.endswith('.' + g) for g in GAINS)}
@@ -160,16 +169,18 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
             for k, v in result.parameters.items():
                 values[f'{j}.{k}'] = v
             comments.update(_comments(result, f'{j}.'))
-        # the output must start a node: build it (tunes and certifies) before writing
-        cfgs = build_joints(values)
-    else:
-        result, seed = results[joint]
-        values = seed_values(seed)
-        for k in GAINS:
-            values.pop(k, None)
-        values.update(result.parameters)
-        cfgs = {None: build(values)}
-        comments = _comments(result)
+        return values, build_joints(values), comments
+    result, seed = results[joint]
+    values = seed_values(seed)
+    for k in GAINS:
+        values.pop(k, None)
+    values.update(result.parameters)
+    return values, {None: build(values)}, _comments(result)
+
+
+def _judged(results: dict, cfgs: dict, joint: Optional[str], multi: bool) -> List[str]:
+    """Return the held-out warnings of each design; refuse one that does not contract."""
+    warnings = []
     for j, cfg in cfgs.items():
         found = held_out_warnings(results[j if multi else joint][0], cfg)
         warnings += [(f'joint {j}: {w}' if multi else w) for w in found]
@@ -177,13 +188,11 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
         if not cert.contracting:
             raise ValueError(f'identify: the identified design{f" of joint {j}" if j else ""}'
                              f' does not contract ({cert.reason}); nothing was written')
-    values.update(tuned_parameters(cfgs, multi))  # the gains travel with the file
-    not_identified = list(dict.fromkeys(n for r, _ in results.values() for n in r.not_identified))
-    header = (f'Written by identify from {os.path.abspath(bag)}\n'
-              f'seed: {used}\n'
-              'Values are SI. Not identified: ' + ('; '.join(not_identified) or 'none'))
-    text = paramfile.dump_values(dict(sorted(values.items())), comments=comments,
-                                 header=header)
+    return warnings
+
+
+def _write(out: str, text: str, node: str, multi: bool) -> None:
+    """Write the parameter file once it reads back and builds (it would start a node)."""
     check = paramfile.load_text(text, node, out)
     if multi:
         build_joints(check)
@@ -192,6 +201,34 @@ def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     with open(out, 'w', encoding='utf-8') as f:
         f.write(text)
+
+
+def identify_bag(bag: str, out: str, config: Optional[str] = None, model: str = 'auto',
+                 hold_out: float = 0.25, joint_topic: str = '/joint_states',
+                 node: str = 'observer', joint: Optional[str] = None) -> dict:
+    """Identify from a bag and write the parameter file ``out``; return the summary."""
+    from ..io.bag import BagReader
+    reader = BagReader(bag)
+    want_full = _wants_full(reader.topics(), model)
+    params, used = params_for(reader, config, node, guess=True)
+    multi = is_multi(params)
+    if multi:
+        joints: List[Optional[str]] = [joint] if joint is not None else list(joints_of(params))
+    else:
+        joints = [joint]
+    results, warnings, reader = _identify_joints(bag, config, node, joint_topic, joints,
+                                                 want_full, hold_out, multi)
+    warnings += list(reader.report.warnings)
+    warnings += _guessed_seed(used, results)
+    values, cfgs, comments = _identified_values(params, results, joint, multi)
+    warnings += _judged(results, cfgs, joint, multi)
+    values.update(tuned_parameters(cfgs, multi))  # the gains travel with the file
+    not_identified = list(dict.fromkeys(n for r, _ in results.values() for n in r.not_identified))
+    header = (f'Written by identify from {os.path.abspath(bag)}\n'
+              f'seed: {used}\n'
+              'Values are SI. Not identified: ' + ('; '.join(not_identified) or 'none'))
+    _write(out, paramfile.dump_values(dict(sorted(values.items())), comments=comments,
+                                      header=header), node, multi)
     summary: Dict[str, object] = {'bag': bag, 'seed': used, 'parameter_file': out}
     if multi:
         summary['joints'] = [j for j in results]

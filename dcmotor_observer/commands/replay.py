@@ -30,13 +30,13 @@ node's assembly, vectorised), :meth:`Estimator.process` estimates them in blocks
 :data:`BLOCK` samples, and :class:`EstimateWriter` writes each block with
 :meth:`BagWriter.write_columns` and the CSV with a vectorised formatter.
 
-``method='messages'`` is the reference: every message decoded and fed one by one through
-:meth:`SampleStream.joint_state` / :meth:`SampleStream.scalar`, every estimate written
-with :meth:`BagWriter.write`, the CSV formatted per row. The two give the same samples,
-skip counts, estimates (bit for bit: the same :data:`BLOCK` samples go into each
-``Estimator.process`` call), the same estimates bag (read back) and a byte-equal CSV
-(test_replay_fast). One difference: a message that does not decode is counted as
-``undecodable:<topic>`` by both, but warned about as columns() words it.
+``method='messages'`` is the live node's path over a bag: every message decoded and fed
+one by one through :meth:`SampleStream.joint_state` / :meth:`SampleStream.scalar`. The two
+give the same samples, skip counts, estimates (bit for bit: the same :data:`BLOCK`
+samples go into each ``Estimator.process`` call), the same estimates bag (read back) and
+a byte-equal CSV (test_replay_fast): offline and live assemble samples alike. One
+difference: a message that does not decode is counted as ``undecodable:<topic>`` by both,
+but warned about as columns() words it.
 
 The CSV: ``stamp_ns`` as an integer, the other columns as C's ``'%.10g'``, formatted
 by :mod:`dcmotor_observer.io.csvtext`.
@@ -52,7 +52,6 @@ bounded: blocks in, blocks out (a read block of ``bagsamples.READ_MESSAGES`` mes
 two blocks of estimates); the plot keeps at most :data:`PLOT_POINTS` points.
 """
 
-import io
 import math
 import os
 import shutil
@@ -67,7 +66,7 @@ from ..estimation.estimator import wraps
 from ..estimation.report import data_causes, disturbance_report, inconsistency, losses, \
     noise_report, optimism
 from ..estimation.stream import ESTIMATED_SIGNALS, JOINT_TOPIC
-from ..io.bag import BagReader, BagWriter, FLOAT64, JOINT_STATE, joint_state
+from ..io.bag import BagReader, BagWriter, FLOAT64, JOINT_STATE
 from ..io.csvtext import csv_rows
 
 PLOT_POINTS = 20000
@@ -93,29 +92,11 @@ class EstimateWriter:
 
     def write(self, stamps: np.ndarray, table: Dict[str, np.ndarray],
               physical: Dict[str, np.ndarray]) -> None:
-        """Write one block message by message and row by row (the reference path)."""
-        w = self._bag
-        has_pos = 'position' in physical
-        has_load = 'load_torque' in physical
-        for j, ns in enumerate(stamps.tolist()):
-            w_hat = float(physical['velocity'][j])
-            w.write('/velocity', FLOAT64, {'data': w_hat}, ns)
-            w.write('/estimate', JOINT_STATE, joint_state(
-                ns, self.joint, [float(physical['position'][j])] if has_pos else [], [w_hat],
-                [float(physical['load_torque'][j])] if has_load else []), ns)
-            for name in ESTIMATED_SIGNALS:
-                if name in physical:
-                    w.write(f'/estimate/{name}', FLOAT64, {'data': float(physical[name][j])}, ns)
-        rows = np.column_stack([table[c] for c in self.COLUMNS[1:]])
-        buf = io.StringIO()
-        np.savetxt(buf, rows, fmt='%.10g', delimiter=',')
-        lines = buf.getvalue().splitlines()
-        self._csv.write(''.join(f'{ns},{line}\n' for ns, line in
-                                zip(stamps.tolist(), lines)).encode('ascii'))
+        """Write one block: BagWriter.write_columns and the vectorised CSV.
 
-    def write_block(self, stamps: np.ndarray, table: Dict[str, np.ndarray],
-                    physical: Dict[str, np.ndarray]) -> None:
-        """Write one block with write_columns and the vectorised CSV: what write() writes."""
+        What writing each message with BagWriter.write and each row with '%.10g' gives
+        (test_bagio, test_replay_fast).
+        """
         n = len(stamps)
         if n:
             w = self._bag
@@ -241,8 +222,7 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
 
     ``method``: 'columns' (bulk reading, vectorised assembly and writing) or 'messages'
     (the per-message reference); they give the same outputs (module docstring).
-    ``joint``: the joint of a many-joint parameter file to run (:func:`replay_joints`
-    runs each).
+    ``joint``: the joint of a many-joint parameter file to run (the CLI runs each).
     """
     if method not in METHODS:
         raise ValueError(f'method: {method!r} is not one of {", ".join(METHODS)}')
@@ -258,40 +238,7 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
     est = stream.estimator
     t0 = time.perf_counter()
     with EstimateWriter(out, cfg['io.joint_name']) as writer:
-        write = writer.write_block if fast else writer.write
-
-        def finish(done: dict, limit: Optional[int]) -> None:
-            t1 = time.perf_counter()
-            stamps = done['stamps']
-            if not len(stamps):  # a block without a usable sample: nothing to write
-                return
-            table = summary.table(done['batch'], stamps, done['positions'],
-                                  source.lookup(stamps, limit))
-            source.prune(int(stamps[-1]), limit)  # truth without an estimate is dropped
-            t2 = time.perf_counter()
-            write(stamps, table, done['batch'].physical)
-            clock.compute += t2 - t1
-            clock.write += time.perf_counter() - t2
-
-        pending = None
-        wrapped, last_position = 0, np.empty(0)
-        for arrays in source.chunks(BLOCK, clock):
-            t1 = time.perf_counter()
-            n = len(arrays['t'])
-            if 'position' in arrays:  # an angle reported modulo a turn (a driver's wrap)
-                wrapped += wraps(np.concatenate([last_position, arrays['position']]))
-                last_position = arrays['position'][-1:]
-            batch = est.process({k: v for k, v in arrays.items()
-                                 if k not in ('stamp_ns', 'seq')})
-            done = {'batch': batch, 'stamps': arrays['stamp_ns'][batch.index],
-                    'positions': arrays.get('position', np.full(n, math.nan))[batch.index],
-                    'limit': int(arrays['seq'][-1]) if fast else None}
-            clock.compute += time.perf_counter() - t1
-            if pending is not None:  # its truth is complete once the next block is
-                finish(pending, done['limit'])
-            pending = done
-        if pending is not None:
-            finish(pending, None)
+        wrapped = _estimate_blocks(source, est, summary, clock, writer.write, fast)
     elapsed = time.perf_counter() - t0
     rep = reader.report
     if summary.n == 0:
@@ -299,19 +246,7 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
                          f'skipped: {dict(stream.counts) or "none"}; '
                          f'{"; ".join(rep.warnings) or "no warnings"})')
     cert = cfg.design.certificate()
-    warnings = list(rep.warnings) + list(cfg.warnings)
-    causes = data_causes(wrapped, stream.counts.get('backwards_stamp', 0), summary.n)
-    finding = inconsistency(est.monitor.state, est.monitor.s, cfg.design.estimate_load,
-                            causes)
-    warnings += [finding] if finding else causes
-    # the noise model is judged only on data without such causes
-    too_low = None if causes else optimism(est.monitor.state, est.monitor.run_ratio(),
-                                           est.monitor.s)
-    if too_low:
-        warnings.append(too_low)
-    if not cert.contracting:
-        warnings.append(f'the gains do not contract: {cert.reason}')
-    warnings += losses(stream.counts, summary.n, est.counts.missing, cfg.limits.sample_period)
+    warnings = _warnings(rep, cfg, stream, summary, wrapped, cert)
     s = {
         'bag': bag, 'config': used, **({'joint': joint} if joint else {}),
         'observer': cfg.design.model.name,
@@ -335,6 +270,68 @@ def replay(bag: str, out: str, config: Optional[str] = None, node: str = 'observ
     if plots:
         s['plot'] = _plot(out, summary.plot, cfg.motor.kind)
     return s
+
+
+def _estimate_blocks(source, est, summary: ReplaySummary, clock: TimeShares, write,
+                     fast: bool) -> int:
+    """Estimate the bag's samples in blocks of :data:`BLOCK` and write each; return the wraps.
+
+    A block is written once the next one is estimated: its truth is then complete (module
+    docstring). ``write``: the writer's :meth:`EstimateWriter.write`. Returns
+    how often the position jumped by about a turn (an angle reported modulo a turn).
+    """
+    def finish(done: dict, limit: Optional[int]) -> None:
+        t1 = time.perf_counter()
+        stamps = done['stamps']
+        if not len(stamps):  # a block without a usable sample: nothing to write
+            return
+        table = summary.table(done['batch'], stamps, done['positions'],
+                              source.lookup(stamps, limit))
+        source.prune(int(stamps[-1]), limit)  # truth without an estimate is dropped
+        t2 = time.perf_counter()
+        write(stamps, table, done['batch'].physical)
+        clock.compute += t2 - t1
+        clock.write += time.perf_counter() - t2
+
+    pending = None
+    wrapped, last_position = 0, np.empty(0)
+    for arrays in source.chunks(BLOCK, clock):
+        t1 = time.perf_counter()
+        n = len(arrays['t'])
+        if 'position' in arrays:  # an angle reported modulo a turn (a driver's wrap)
+            wrapped += wraps(np.concatenate([last_position, arrays['position']]))
+            last_position = arrays['position'][-1:]
+        batch = est.process({k: v for k, v in arrays.items()
+                             if k not in ('stamp_ns', 'seq')})
+        done = {'batch': batch, 'stamps': arrays['stamp_ns'][batch.index],
+                'positions': arrays.get('position', np.full(n, math.nan))[batch.index],
+                'limit': int(arrays['seq'][-1]) if fast else None}
+        clock.compute += time.perf_counter() - t1
+        if pending is not None:  # its truth is complete once the next block is
+            finish(pending, done['limit'])
+        pending = done
+    if pending is not None:
+        finish(pending, None)
+    return wrapped
+
+
+def _warnings(rep, cfg, stream, summary: ReplaySummary, wrapped: int, cert) -> list:
+    """Return the summary's warnings: the bag's, the configuration's, the data's, the gains'."""
+    est = stream.estimator
+    warnings = list(rep.warnings) + list(cfg.warnings)
+    causes = data_causes(wrapped, stream.counts.get('backwards_stamp', 0), summary.n)
+    finding = inconsistency(est.monitor.state, est.monitor.s, cfg.design.estimate_load,
+                            causes)
+    warnings += [finding] if finding else causes
+    # the noise model is judged only on data without such causes
+    too_low = None if causes else optimism(est.monitor.state, est.monitor.run_ratio(),
+                                           est.monitor.s)
+    if too_low:
+        warnings.append(too_low)
+    if not cert.contracting:
+        warnings.append(f'the gains do not contract: {cert.reason}')
+    warnings += losses(stream.counts, summary.n, est.counts.missing, cfg.limits.sample_period)
+    return warnings
 
 
 def _monitor_summary(mon) -> dict:

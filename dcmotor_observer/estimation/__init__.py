@@ -15,9 +15,11 @@
 
 """From samples to estimates, written once for the live node and the replay.
 
-The checks, the time policy, the outlier gate (:mod:`.estimator`), the residual monitor
-(:mod:`.monitor`), the assembly of samples from messages (:mod:`.stream`) and the
+The estimator, what happens to a sample in order (:mod:`.estimator`); its parts: the
+acceptance limits (:mod:`.limits`), the checks and the outlier gate (:mod:`.checks`), the
+time policy and the missing samples (:mod:`.timing`), the residual monitor
+(:mod:`.monitor`); the assembly of samples from messages (:mod:`.stream`) and the
 findings in words (:mod:`.report`). Layer 1: imports :mod:`dcmotor_observer.model`.
 """
 
-__all__ = ['estimator', 'monitor', 'report', 'stream']
+__all__ = ['checks', 'estimator', 'limits', 'monitor', 'report', 'stream', 'timing']

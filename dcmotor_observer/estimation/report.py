@@ -21,7 +21,9 @@
 * :func:`optimism`: its slow check: the predicted errors too low, and by how much;
 * :func:`losses`: the samples a whole run skipped or never got, when they are many;
 * :func:`data_causes`: wrapped positions and stamps that step back, which explain large
-  residuals (the finding then names them, not a wrong model).
+  residuals (the finding then names them, not a wrong model);
+* :func:`sampled_data`, :func:`spacing`: what the certificate covers between samples, and
+  a warning for a sample period beyond the hold's reach.
 """
 
 from collections import Counter
@@ -30,6 +32,7 @@ from typing import Dict, List, Mapping, Optional, Sequence
 
 from .monitor import BIAS_Z, MonitorSettings, MonitorState
 from ..model.contraction import Certificate
+from ..model.design import ObserverDesign
 
 
 LOSS_SHARE = 0.01  # a run that skipped or missed more of its samples than this warns
@@ -195,3 +198,40 @@ def inconsistency(state: MonitorState, settings: MonitorSettings, estimate_load:
         text += ('; an unmodelled torque? set observer.estimate_load: true, or run identify '
                  'on a recording')
     return text
+
+
+HOLD_SHARE = 4  # a sample period up to tau / HOLD_SHARE keeps the hold's bend small
+
+
+def spacing(design: ObserverDesign, sample_period: float) -> Optional[str]:
+    """Return a warning when sample_period [s] exceeds the hold's reach, else None.
+
+    The certificate covers the error's own decay exactly at any spacing (each step is the
+    exact exp(M dt)); between samples the hold takes the outputs as straight lines, which
+    a transient of the motor's fastest time constant tau bends away from: beyond
+    tau / :data:`HOLD_SHARE` that bend is a disturbance of the estimate the certificate
+    does not bound. Measured on series_chiasson_mehta.yaml (tau = Lt/Rt = 0.127 s, so
+    tau / 4 = 32 ms), the velocity error against the one at 1 ms: 1.1 x at 20 ms, 1.5 x at
+    30 ms, 2.4 x at 50 ms, 9 x at 0.1 s, 32 x at 0.2 s (test_spacing).
+    """
+    tau, name = design.time_constant
+    limit = tau / HOLD_SHARE
+    if not sample_period > limit:
+        return None
+    return (f'observer.sample_period: {sample_period:g} s is longer than {limit:.3g} s, a '
+            f"quarter of the motor's time constant {name} = {tau:.3g} s: between samples the "
+            'observer takes its inputs as straight lines, and a transient bends away from '
+            'them within one sample. That error is outside the certificate (which covers the '
+            "error's own decay, exactly, at any spacing) and adds to the velocity error: "
+            f'sample every {limit:.3g} s or faster')
+
+
+def sampled_data(design: ObserverDesign, sample_period: float) -> str:
+    """Return what the certificate means for samples ``sample_period`` [s] apart (tune)."""
+    tau, name = design.time_constant
+    limit = tau / HOLD_SHARE
+    where = 'within it' if not sample_period > limit else 'beyond it: see the warning'
+    return ("each step is the exact exp((A - GC) dt), so the error's own decay is certified "
+            'at any spacing; between samples the inputs are taken as straight lines, which '
+            f"holds up to a quarter of the motor's time constant {name} = {tau:.3g} s, "
+            f'{limit:.3g} s (observer.sample_period = {sample_period:g} s: {where})')

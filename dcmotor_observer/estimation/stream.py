@@ -169,8 +169,7 @@ class SampleStream:
 
     def skip(self, reason: str) -> None:
         """Count a message that makes no sample, with the reason (diagnostics, summary)."""
-        self.skips[reason] += 1
-        self.period[reason] += 1
+        self._skip_many(reason, 1)
 
     def _joint_index(self, names: Sequence[str]) -> int:
         key = tuple(names)
@@ -353,9 +352,9 @@ class SampleStream:
         out['seq'] = seq[ok]
         return out
 
-    def process_one(self, sample: Dict[str, float]) -> Optional[Dict[str, float]]:
+    def update(self, sample: Dict[str, float]) -> Optional[Dict[str, float]]:
         """Estimate from one assembled sample; None when skipped (counted)."""
-        phys = self.estimator.process_one(sample)
+        phys = self.estimator.update(sample)
         self.period[self.estimator.last_skip if phys is None else 'accepted'] += 1
         return phys
 
@@ -364,7 +363,7 @@ class SampleStream:
         self.estimator.reset()
         if self.last_sample is None:
             return None
-        return self.process_one(dict(self.last_sample, t=self.last_sample['t']))
+        return self.update(dict(self.last_sample, t=self.last_sample['t']))
 
     def take_period(self) -> Counter:
         """Return the period's counts (skip reasons, 'accepted') and start a new period."""

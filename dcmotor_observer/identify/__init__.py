@@ -15,7 +15,13 @@
 
 """Identification of a motor's parameters from recorded samples.
 
-:mod:`.fit`. Layer 2: imports the model and the estimation.
+:mod:`.fit` is the entry (:func:`.fit.identify`) and turns the fits into parameter
+names; its stages: :mod:`.data` (the samples in order, on a regular grid, gated and
+checked), :mod:`.mechanics` (the prediction-error fit of the mechanics, with the
+steady-state predictor of :mod:`.predictor`), :mod:`.electrics` (the output-error fit of
+the current equation), :mod:`.noise` (the observer's noise model); :mod:`.stats` holds
+the statistics they share and :mod:`.result` what identification returns and raises.
+Layer 2: imports the model and the estimation.
 """
 
-__all__ = ['fit']
+__all__ = ['data', 'electrics', 'fit', 'mechanics', 'noise', 'predictor', 'result', 'stats']

@@ -15,8 +15,13 @@
 
 """Bags and messages: MCAP, CDR, CSV text.
 
-:mod:`.bag` (MCAP bags; their folder: :mod:`.folder`), :mod:`.cdr`, :mod:`.csvtext`.
-Topic names and message types live here; nothing of the core is imported.
+:mod:`.bag` is the face of MCAP bags (:class:`~.bag.BagWriter`, :class:`~.bag.BagReader`,
+the message types and QoS); its parts: :mod:`.mcap_write` (the MCAP file written),
+:mod:`.mcap_read` (messages in log-time order, damage), :mod:`.column_read` and
+:mod:`.columns` (Float64/JointState topics as numpy blocks), :mod:`.mcap_records` (record
+layouts, summary, chunks) and :mod:`.folder` (the bag folder). :mod:`.cdr` (CDR in bulk),
+:mod:`.csvtext`. Topic names and message types live here; nothing of the core is imported.
 """
 
-__all__ = ['bag', 'cdr', 'csvtext', 'folder']
+__all__ = ['bag', 'cdr', 'column_read', 'columns', 'csvtext', 'folder', 'mcap_read',
+           'mcap_records', 'mcap_write']

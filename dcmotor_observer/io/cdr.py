@@ -40,6 +40,7 @@ FLOAT64 = 'std_msgs/msg/Float64'
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR, little endian
 FLOAT64_SIZE = 12
+FLOAT64_DATA = 4  # where std_msgs/Float64's data starts, after the encapsulation
 NS = 1_000_000_000
 _U32 = struct.Struct('<I')
 
@@ -55,7 +56,8 @@ def float64_rows(values) -> np.ndarray:
 
 def float64_values(rows: np.ndarray) -> np.ndarray:
     """Return the ``data`` of (n, 12) Float64 message rows (float64)."""
-    return np.ascontiguousarray(rows[:, 4:12]).view('<f8').reshape(-1).astype(np.float64)
+    at = FLOAT64_DATA
+    return np.ascontiguousarray(rows[:, at:at + 8]).view('<f8').reshape(-1).astype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -364,4 +366,4 @@ def float64_value(data) -> Optional[float]:
     """Return the data of one serialized std_msgs/Float64 (None: not plain CDR_LE)."""
     if len(data) < FLOAT64_SIZE or data[:2] != ENCAPSULATION[:2]:
         return None
-    return _F64.unpack_from(data, 4)[0]
+    return _F64.unpack_from(data, FLOAT64_DATA)[0]

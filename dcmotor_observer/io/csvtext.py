@@ -19,7 +19,7 @@
 1e10; ``nan``, ``inf``, ``-0``: :func:`format_g10`), rows joined by :func:`csv_rows`.
 """
 
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 import numpy as np
 
@@ -117,6 +117,81 @@ def _put(out8: np.ndarray, rows: np.ndarray, text: bytes) -> None:
     out8[rows, 1:1 + len(text)] = np.frombuffer(text, dtype=np.uint8)
 
 
+def _decimal(a: np.ndarray, regular: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (exponent e, the 10 digits as an integer, which values they are exact for).
+
+    Of the magnitudes ``a``: the digits are a * 10**(9 - e), rounded to nearest. A value
+    whose scaled fraction lies within 1e-5 of one half, or whose exponent is beyond +-22
+    of the digits, is not ``ok`` (format_g10 formats it by Python's own '%.10g'), nor is
+    0, inf or nan.
+    """
+    with np.errstate(all='ignore'):
+        e = np.floor(np.log10(np.where(regular, a, 1.0))).astype(np.int64)
+        scaled = _scale(a, e)
+        for _ in range(2):  # log10 may be one off near powers of ten
+            off = (scaled < 999_999_999.5) | (scaled >= 9_999_999_999.5)
+            if not off.any():
+                break
+            i = np.flatnonzero(off)
+            e[i] += (scaled[i] >= 9_999_999_999.5).astype(np.int64) * 2 - 1
+            scaled[i] = _scale(a[i], e[i])
+        frac = scaled - np.floor(scaled)
+    ok = regular & (np.abs(e - 9) <= 22) & (np.abs(frac - 0.5) > 1e-5) & \
+        (scaled >= 999_999_999.5) & (scaled < 9_999_999_999.5)
+    d = np.where(ok, np.floor(scaled + 0.5), 1e9).astype(np.int64)
+    return e, d, ok
+
+
+def _put_digits(out: np.ndarray, x: np.ndarray, e: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Write sign, digits and '.' into words 0-7 by the layout of each; return ``fixed``.
+
+    ``fixed``: which values take fixed notation (exponent -4 .. 9); the others' exponents
+    are written by :func:`_put_exponents`.
+    """
+    g1, rest = np.divmod(d, 1_000_000)
+    g2, g3 = np.divmod(rest, 100)
+    tz = np.where(g3 != 0, _TZ2[g3], np.where(g2 != 0, 2 + _TZ4[g2], 6 + _TZ4[g1]))
+    fixed = (e >= -4) & (e <= 9)
+    key = np.where(fixed, (np.clip(e, -4, 9) + 4) * 10, 140) + (9 - tz)
+    w1, w2, w3 = _W4[g1], _W4[g2], _W2[g3]
+    m = _MASKS[key]
+    out[:, 0] = _CONST0[key] | (np.signbit(x) * np.uint32(_byte(ord('-'), 1)))
+    out[:, 1] = w1 & m[:, 0]
+    out[:, 2] = w2 & m[:, 1]
+    out[:, 3] = w3 & m[:, 2]
+    out[:, 4] = _CONST4[key]
+    out[:, 5] = w1 & m[:, 3]
+    out[:, 6] = w2 & m[:, 4]
+    out[:, 7] = w3 & m[:, 5]
+    out[:, 8:] = 0
+    return fixed
+
+
+def _put_exponents(out: np.ndarray, e: np.ndarray, expo: np.ndarray) -> None:
+    """Write the exponent (e+dd, e-dd, e+ddd) into words 8-9 of the rows ``expo`` holds."""
+    if expo.any():
+        r = np.flatnonzero(expo)
+        ae = np.abs(e[r])
+        sign = np.where(e[r] < 0, ord('-'), ord('+'))
+        three = ae >= 100
+        h, t, u = ae // 100 % 10 + 48, ae // 10 % 10 + 48, ae % 10 + 48
+        out[r, 8] = (ord('e') | (sign << 8) | (np.where(three, h, t) << 16) |
+                     (np.where(three, t, u) << 24)).astype(np.uint32)
+        out[r, 9] = np.where(three, u, 0).astype(np.uint32)
+
+
+def _put_others(out8: np.ndarray, x: np.ndarray, a: np.ndarray, regular: np.ndarray,
+                ok: np.ndarray) -> None:
+    """Write nan, inf, -inf, 0, -0 and the values left to Python's '%.10g' as text."""
+    _put(out8, np.flatnonzero(np.isnan(x)), b'nan')
+    _put(out8, np.flatnonzero(x == np.inf), b'inf')
+    _put(out8, np.flatnonzero(x == -np.inf), b'-inf')
+    _put(out8, np.flatnonzero((a == 0) & ~np.signbit(x)), b'0')
+    _put(out8, np.flatnonzero((a == 0) & np.signbit(x)), b'-0')
+    for i in np.flatnonzero(regular & ~ok).tolist():
+        _put(out8, np.array([i]), ('%.10g' % float(x[i])).encode('ascii'))
+
+
 def format_g10(x, out: Optional[np.ndarray] = None) -> np.ndarray:
     """Return ``'%.10g' % v`` of each value as (n, 40) bytes, with 0 bytes to be dropped.
 
@@ -139,54 +214,11 @@ def format_g10(x, out: Optional[np.ndarray] = None) -> np.ndarray:
         return out8
     a = np.abs(x)
     regular = np.isfinite(x) & (a != 0)
-    with np.errstate(all='ignore'):
-        e = np.floor(np.log10(np.where(regular, a, 1.0))).astype(np.int64)
-        scaled = _scale(a, e)
-        for _ in range(2):  # log10 may be one off near powers of ten
-            off = (scaled < 999_999_999.5) | (scaled >= 9_999_999_999.5)
-            if not off.any():
-                break
-            i = np.flatnonzero(off)
-            e[i] += (scaled[i] >= 9_999_999_999.5).astype(np.int64) * 2 - 1
-            scaled[i] = _scale(a[i], e[i])
-        frac = scaled - np.floor(scaled)
-    ok = regular & (np.abs(e - 9) <= 22) & (np.abs(frac - 0.5) > 1e-5) & \
-        (scaled >= 999_999_999.5) & (scaled < 9_999_999_999.5)
-    d = np.where(ok, np.floor(scaled + 0.5), 1e9).astype(np.int64)
-    g1, rest = np.divmod(d, 1_000_000)
-    g2, g3 = np.divmod(rest, 100)
-    tz = np.where(g3 != 0, _TZ2[g3], np.where(g2 != 0, 2 + _TZ4[g2], 6 + _TZ4[g1]))
-    fixed = (e >= -4) & (e <= 9)
-    key = np.where(fixed, (np.clip(e, -4, 9) + 4) * 10, 140) + (9 - tz)
-    w1, w2, w3 = _W4[g1], _W4[g2], _W2[g3]
-    m = _MASKS[key]
-    out[:, 0] = _CONST0[key] | (np.signbit(x) * np.uint32(_byte(ord('-'), 1)))
-    out[:, 1] = w1 & m[:, 0]
-    out[:, 2] = w2 & m[:, 1]
-    out[:, 3] = w3 & m[:, 2]
-    out[:, 4] = _CONST4[key]
-    out[:, 5] = w1 & m[:, 3]
-    out[:, 6] = w2 & m[:, 4]
-    out[:, 7] = w3 & m[:, 5]
-    out[:, 8:] = 0
-    expo = ok & ~fixed
-    if expo.any():  # e+dd, e-dd, e+ddd
-        r = np.flatnonzero(expo)
-        ae = np.abs(e[r])
-        sign = np.where(e[r] < 0, ord('-'), ord('+'))
-        three = ae >= 100
-        h, t, u = ae // 100 % 10 + 48, ae // 10 % 10 + 48, ae % 10 + 48
-        out[r, 8] = (ord('e') | (sign << 8) | (np.where(three, h, t) << 16) |
-                     (np.where(three, t, u) << 24)).astype(np.uint32)
-        out[r, 9] = np.where(three, u, 0).astype(np.uint32)
+    e, d, ok = _decimal(a, regular)
+    fixed = _put_digits(out, x, e, d)
+    _put_exponents(out, e, ok & ~fixed)
     if not ok.all():
-        _put(out8, np.flatnonzero(np.isnan(x)), b'nan')
-        _put(out8, np.flatnonzero(x == np.inf), b'inf')
-        _put(out8, np.flatnonzero(x == -np.inf), b'-inf')
-        _put(out8, np.flatnonzero((a == 0) & ~np.signbit(x)), b'0')
-        _put(out8, np.flatnonzero((a == 0) & np.signbit(x)), b'-0')
-        for i in np.flatnonzero(regular & ~ok).tolist():
-            _put(out8, np.array([i]), ('%.10g' % float(x[i])).encode('ascii'))
+        _put_others(out8, x, a, regular, ok)
     return out8
 
 

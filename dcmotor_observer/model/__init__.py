@@ -15,8 +15,11 @@
 
 """The maths: motor models, error systems, certificates, noise, tuning, the observer.
 
-No I/O and no parameter names (those are :mod:`dcmotor_observer.params`'s). Layer 0:
-imports nothing of the package but :mod:`dcmotor_observer.errors`.
+The motors: :mod:`.physical` (their data and true plants) and :mod:`.motors` (their
+output-injection models, re-exporting the physical names). No I/O and no parameter names
+(those are :mod:`dcmotor_observer.params`'s). Layer 0: imports nothing of the package but
+:mod:`dcmotor_observer.errors`.
 """
 
-__all__ = ['linalg', 'system', 'motors', 'contraction', 'noise', 'observer', 'design', 'tuning']
+__all__ = ['linalg', 'system', 'physical', 'motors', 'contraction', 'noise', 'observer',
+           'design', 'tuning']

@@ -374,6 +374,65 @@ class Certificate:
         return {k: clean(v) for k, v in asdict(self).items()}
 
 
+def _norm_transform(M: np.ndarray, norm: str, weights, max_peak: float, transform,
+                    hints: Sequence[np.ndarray]) -> np.ndarray:
+    """Return T of the norm ||T e|| a certificate is stated in (see :func:`certify`)."""
+    n = M.shape[0]
+    if transform is not None:
+        return np.asarray(transform, dtype=float)
+    if norm == 'weighted':
+        w = np.asarray(weights if weights is not None else np.ones(n), dtype=float)
+        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
+            raise FieldError('ObserverDesign.weights', np.asarray(weights).tolist(),
+                             f'must be {n} finite numbers > 0')
+        return np.diag(w)
+    if norm == 'lyapunov':
+        T = lyapunov_metric(M, max_peak=max_peak, weights=weights, hints=hints)
+        if T is None:
+            T = np.eye(n)
+        return T
+    return np.eye(n)
+
+
+def _contracting_reason(where: str, mu: float, condR: float, condT: float) -> str:
+    """Return the verdict of a contracting matrix, with its peak bounds when above 1."""
+    reason = (f'contracting in {where}: log norm {mu:.6g} 1/s < 0, so the error norm '
+              f'shrinks at least as exp({mu:.6g} t)')
+    if condR > 1 + 1e-9:
+        reason += (f'; relative to the weighted norm ||W e|| it never exceeds {condR:.4g} x '
+                   'its initial value')
+    if condT > 1 + 1e-9:
+        reason += f'; in the plain norm never {condT:.4g} x'
+    return reason
+
+
+def _refusal_reason(where: str, mu: float, threshold: float, size: float, abscissa: float,
+                    peak: float) -> str:
+    """Return why a matrix is not certified: rounding, a growing mode, or peaking.
+
+    ``size`` is ||T M T^-1||, ``threshold`` [1/s] the rounding error of its log norm.
+    """
+    if mu < 0:
+        return (f'not certified in {where}: log norm {mu:.6g} 1/s is negative but within '
+                f'the rounding error ({threshold:.3g} 1/s) of a matrix of norm '
+                f'{size:.3g}')
+    if abscissa >= 0:
+        return (f'not contracting: an eigenvalue has real part {abscissa:.6g} >= 0, the '
+                'error does not decay')
+    return (f'not contracting in {where}: log norm {mu:.6g} 1/s >= 0 although the '
+            f'eigenvalues decay (abscissa {abscissa:.6g}); the error can grow to '
+            f'{peak:.4g} x its initial value before it decays (peaking)')
+
+
+def _discrete(M: np.ndarray, T: np.ndarray, mu: float, dt: Optional[float]
+              ) -> Tuple[Optional[float], Optional[float]]:
+    """Return (||exp(M dt)|| in the norm ||T e||, its bound exp(mu dt)); None without dt."""
+    if dt is None:
+        return None, None
+    Phi = transformed(expm(M * dt), T)
+    return float(norm2(Phi)), (math.exp(mu * dt) if mu * dt < 700 else math.inf)
+
+
 def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None,
             max_peak: float = 10.0, dt: Optional[float] = None,
             transform: Optional[np.ndarray] = None, tol: float = 64 * EPS,
@@ -394,20 +453,7 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
     n = M.shape[0]
     if norm not in NORMS:
         raise FieldError('ObserverDesign.norm', norm, f'is not one of {", ".join(NORMS)}')
-    if transform is not None:
-        T = np.asarray(transform, dtype=float)
-    elif norm == 'weighted':
-        w = np.asarray(weights if weights is not None else np.ones(n), dtype=float)
-        if w.shape != (n,) or not np.all(np.isfinite(w)) or np.any(w <= 0):
-            raise FieldError('ObserverDesign.weights', np.asarray(weights).tolist(),
-                             f'must be {n} finite numbers > 0')
-        T = np.diag(w)
-    elif norm == 'lyapunov':
-        T = lyapunov_metric(M, max_peak=max_peak, weights=weights, hints=hints)
-        if T is None:
-            T = np.eye(n)
-    else:
-        T = np.eye(n)
+    T = _norm_transform(M, norm, weights, max_peak, transform, hints)
     MT = transformed(M, T)
     mu = log_norm(MT)
     mu2 = log_norm(M)
@@ -427,30 +473,9 @@ def certify(M, norm: str = 'spectral', weights: Optional[Sequence[float]] = None
     contracting = mu < -threshold
     where = {'spectral': 'the spectral norm', 'weighted': 'the weighted norm ||W e||',
              'lyapunov': 'the P-norm ||e||_P'}[norm if transform is None else 'lyapunov']
-    if contracting:
-        reason = (f'contracting in {where}: log norm {mu:.6g} 1/s < 0, so the error norm '
-                  f'shrinks at least as exp({mu:.6g} t)')
-        if condR > 1 + 1e-9:
-            reason += (f'; relative to the weighted norm ||W e|| it never exceeds {condR:.4g} x '
-                       'its initial value')
-        if condT > 1 + 1e-9:
-            reason += f'; in the plain norm never {condT:.4g} x'
-    elif mu < 0:
-        reason = (f'not certified in {where}: log norm {mu:.6g} 1/s is negative but within '
-                  f'the rounding error ({threshold:.3g} 1/s) of a matrix of norm '
-                  f'{norm2(MT):.3g}')
-    elif abscissa >= 0:
-        reason = (f'not contracting: an eigenvalue has real part {abscissa:.6g} >= 0, the '
-                  'error does not decay')
-    else:
-        reason = (f'not contracting in {where}: log norm {mu:.6g} 1/s >= 0 although the '
-                  f'eigenvalues decay (abscissa {abscissa:.6g}); the error can grow to '
-                  f'{peak:.4g} x its initial value before it decays (peaking)')
-    d_norm = d_bound = None
-    if dt is not None:
-        Phi = transformed(expm(M * dt), T)
-        d_norm = float(norm2(Phi))
-        d_bound = math.exp(mu * dt) if mu * dt < 700 else math.inf
+    reason = _contracting_reason(where, mu, condR, condT) if contracting else \
+        _refusal_reason(where, mu, threshold, norm2(MT), abscissa, peak)
+    d_norm, d_bound = _discrete(M, T, mu, dt)
     return Certificate(
         matrix=M.tolist(), norm=norm if transform is None else 'lyapunov',
         transform=T.tolist(), log_norm=mu, log_norm_spectral=mu2,

@@ -29,7 +29,7 @@ is made: a design that exists is a valid one.
 
 from dataclasses import dataclass, field
 import math
-from typing import List, Optional, Sequence
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -132,6 +132,25 @@ class ObserverDesign:
     def error_matrix(self) -> np.ndarray:
         """Return A - G C, eq. (3)."""
         return self.system.error_matrix(self._G)
+
+    @property
+    def time_constant(self) -> Tuple[float, str]:
+        """Return the fastest time constant [s] of what the observer samples, and its name.
+
+        Models driven by a voltage sample the motor's electrical transients: Lt/Rt (series:
+        the sum of both windings'), and Lw/Rw of a field-controlled motor's field winding
+        (an armature-controlled one holds its field current). The current-fed models
+        sample a current and the rotor: J/Bv (inf without friction). Between samples the
+        hold takes outputs and measured currents as straight lines, which a transient
+        bends away from by about (dt / tau)^2 / 8 of its size in one sample.
+        """
+        p = self.model.params
+        if self.model.name in ('current_fed', 'current_filtered'):
+            return (p.J / p.Bv if p.Bv > 0 else math.inf), 'J/Bv'
+        found = [(p.Lt / p.Rt, 'Lt/Rt')]
+        if p.kind == 'field':
+            found.append((p.Lw / p.Rw, 'Lw/Rw'))
+        return min(found)
 
     def weights_for_system(self) -> Optional[np.ndarray]:
         """Return the norm weights (None: spectral norm, or automatic balancing)."""
@@ -240,14 +259,14 @@ class ObserverDesign:
 
     def physical(self, S: np.ndarray, sig) -> dict:
         """Map estimates to physical signals; adds ``load_torque`` [N*m] = J tau_hat."""
-        out = self.model.physical(S, sig)
-        if self.estimate_load:
-            out['load_torque'] = self.model.params.J * S[:, -1]
-        return out
+        return self._load_torque(self.model.physical(S, sig), S[:, -1])
 
     def physical_one(self, s: Sequence[float], sample: dict) -> dict:
         """Map one estimate (plain floats) to physical signals, as :meth:`physical`."""
-        out = self.model.physical_one(s, sample)
+        return self._load_torque(self.model.physical_one(s, sample), s[-1])
+
+    def _load_torque(self, out: dict, tau_hat) -> dict:
+        """Add load_torque = J tau_hat [N*m] to the physical estimate, if it is estimated."""
         if self.estimate_load:
-            out['load_torque'] = self.model.params.J * s[-1]
+            out['load_torque'] = self.model.params.J * tau_hat
         return out

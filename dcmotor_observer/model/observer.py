@@ -33,7 +33,7 @@ digital drive holds its voltage command: w at the right end is then taken with u
 
 ``Observer.run`` processes whole arrays (the replay); ``Observer.step_one`` one
 sample in plain floats (the live node), with the same matrices from the same cache:
-equal to rounding (test_observer). The matrices come from :class:`_Discretisation`:
+equal to rounding (test_observer). The matrices come from :class:`Discretisation`:
 one expm per 1 us of dt, corrected to the exact dt.
 """
 
@@ -106,7 +106,7 @@ def _products(rows: List[list], v: list) -> list:
     return list(map(sum, map(map, repeat(mul, len(rows)), rows, repeat(v, len(rows)))))
 
 
-class _Discretisation:
+class Discretisation:
     """R(dt) for any dt [ns] from one exact expm per grid point, LRU-cached.
 
     Live stamps jitter, so dt is rarely the same twice and a cache of exact dts
@@ -119,6 +119,7 @@ class _Discretisation:
     """
 
     def __init__(self, M: np.ndarray, cache_size: int):
+        """Prepare R(dt) of the error matrix M, keeping ``cache_size`` grid points."""
         self.M = M
         self.n = M.shape[0]
         self.H = generator(M)
@@ -153,13 +154,6 @@ class _Discretisation:
         while len(self.cache) > self.size:
             self.cache.popitem(last=False)
         return out
-
-    def row_one(self, dt_ns: int) -> np.ndarray:
-        """Return R (n x 3n) for one integer dt [ns]: :meth:`rows` without the batching."""
-        P, pw = self.poly_one(dt_ns)
-        if pw is None:
-            return P
-        return (pw @ P.reshape(len(pw), -1)).reshape(self.n, 3 * self.n)
 
     def poly_one(self, dt_ns: int):
         """Return (R, None) when R(dt) is a cached or exact matrix, else (P, d^j).
@@ -373,7 +367,7 @@ class Observer:
         G = np.asarray(G, dtype=float)
         self.M = self.system.error_matrix(G)
         self.G = G
-        self._disc = _Discretisation(self.M, self._cache_size)
+        self._disc = Discretisation(self.M, self._cache_size)
         s = self.system
         self._BG = np.hstack([s.B, G, s.Z]).tolist()  # w = [B G Z] [u; y; tau] + g(y, u)
         self._g_zero = s.linear

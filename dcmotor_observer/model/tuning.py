@@ -166,6 +166,39 @@ class _Region:
         return True
 
 
+def _line_search(f, certified, p: np.ndarray, fp: float, step: np.ndarray, slope: float):
+    """Return (q, f(q), its gradient) of the first halving of ``step`` that is accepted.
+
+    Accepted: the objective falls enough (Armijo, 1e-4 of the slope) and ``certified(q)``.
+    None when the step shrinks below 1e-10 or the certificate refuses it three times (the
+    optimum is then on the edge of the certified region: see :func:`_refine`).
+    """
+    t, refused = 1.0, 0
+    while t > 1e-10 and refused < 3:
+        q = p + t * step
+        fq, gq = f(q)
+        if gq is not None and fq <= fp + 1e-4 * t * slope:
+            if certified(q):
+                return q, fq, gq
+            refused += 1  # at the edge of the certified region: stop there
+        t *= 0.5
+    return None
+
+
+def _bfgs_update(Hinv: np.ndarray, sv: np.ndarray, yv: np.ndarray) -> np.ndarray:
+    """Return the BFGS update of the inverse Hessian for the step sv and gradient change yv.
+
+    Unchanged when the curvature sv . yv is not positive enough (1e-12 of |sv| |yv|).
+    """
+    sy = float(sv @ yv)
+    if sy > 1e-12 * float(np.linalg.norm(sv) * np.linalg.norm(yv)):
+        rho = 1.0 / sy
+        Ik = np.eye(len(sv))
+        Hinv = (Ik - rho * np.outer(sv, yv)) @ Hinv @ (Ik - rho * np.outer(yv, sv)) + \
+            rho * np.outer(sv, sv)
+    return Hinv
+
+
 def _refine(system, G0: np.ndarray, dt: float, noise: NoiseInputs, velocity: int,
             region: _Region, iterations: int) -> np.ndarray:
     """Minimise the predicted velocity variance from a certified G0 (BFGS, exact gradient).
@@ -203,26 +236,12 @@ def _refine(system, G0: np.ndarray, dt: float, noise: NoiseInputs, velocity: int
         if slope >= 0:  # not a descent direction: restart from the gradient
             Hinv = np.eye(k)
             step, slope = -g, -float(g @ g)
-        t, accepted, refused = 1.0, None, 0
-        while t > 1e-10 and refused < 3:
-            q = p + t * step
-            fq, gq = f(q)
-            if gq is not None and fq <= fp + 1e-4 * t * slope:
-                if region.certified(G0 + scale * q.reshape(n, m)):
-                    accepted = (q, fq, gq)
-                    break
-                refused += 1  # at the edge of the certified region: stop there
-            t *= 0.5
+        accepted = _line_search(f, lambda q: region.certified(G0 + scale * q.reshape(n, m)),
+                                p, fp, step, slope)
         if accepted is None:
             break
         q, fq, gq = accepted
-        sv, yv = q - p, gq - g
-        sy = float(sv @ yv)
-        if sy > 1e-12 * float(np.linalg.norm(sv) * np.linalg.norm(yv)):
-            rho = 1.0 / sy
-            Ik = np.eye(k)
-            Hinv = (Ik - rho * np.outer(sv, yv)) @ Hinv @ (Ik - rho * np.outer(yv, sv)) + \
-                rho * np.outer(sv, sv)
+        Hinv = _bfgs_update(Hinv, q - p, gq - g)
         # the variance fell by less than 0.01 %: near enough; or it is no longer a physical
         # quantity (a noise model with next to no noise: std below 1e-12 of its unit)
         done = fp - fq < 1e-4 or fq < math.log(1e-24)
@@ -232,10 +251,14 @@ def _refine(system, G0: np.ndarray, dt: float, noise: NoiseInputs, velocity: int
     return G0 + scale * p.reshape(n, m)
 
 
-def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: float,
-               maxiter: int) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+def _check_reachable(design: ObserverDesign, noise: NoiseInputs, dt: float,
+                     min_rate: float) -> None:
+    """Refuse, before any search, a min_rate the sampling or the norm rules out, or no noise.
+
+    Beyond half the Nyquist rate; in the spectral norm beyond Bv/J when the velocity is not
+    measured; and an output without declared noise (auto weighs by it).
+    """
     system = design.system
-    shift = float(min_rate)
     nyquist = math.pi / dt
     if min_rate >= 0.5 * nyquist:
         raise FieldError('ObserverDesign.min_rate', min_rate,
@@ -259,6 +282,49 @@ def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: 
                              f'needs the noise of every measured output, and that of {name} '
                              f'({what}) is {sj:g}: auto weighs each measurement by its noise; '
                              f'declare it ({source}), or use tuning paper or manual')
+
+
+def _refined(design: ObserverDesign, G0: np.ndarray, dt: float, noise: NoiseInputs,
+             min_rate: float, region: _Region, maxiter: int) -> np.ndarray:
+    """Return G0 refined (:func:`_refine`), refused when its gains are beyond MAX_GAIN."""
+    G = _refine(design.system, G0, dt, noise, design.model.velocity_index, region, maxiter)
+    big = float(np.max(np.abs(G), initial=0.0))
+    if big > MAX_GAIN:
+        raise FieldError('ObserverDesign.min_rate', min_rate,
+                         f'needs gains up to {big:.3g}, beyond the +-{MAX_GAIN:g} a '
+                         'sampled observer can use: lower observer.min_rate')
+    return G
+
+
+def _uncertified(design: ObserverDesign, min_rate: float, last: Optional[float]) -> FieldError:
+    """Return the error of a min_rate no gain reached: the best rate found, what to change."""
+    if last is not None and 0 < last < min_rate:
+        found = (f'the best certified rate found was {last:.4g} 1/s in the {design.norm} norm '
+                 f'(max_peak {design.max_peak:g})')
+        changes = [f'lower observer.min_rate to {last:.3g} or less']
+    else:
+        found = (f'no gain found contracts at {min_rate:g} 1/s in the {design.norm} norm '
+                 f'(max_peak {design.max_peak:g})')
+        changes = ['lower observer.min_rate']
+    changes.append('raise observer.max_peak')
+    if design.norm != 'lyapunov':
+        changes.append('use certificate_norm: lyapunov')
+    return FieldError('ObserverDesign.min_rate', min_rate,
+                      f'cannot be certified: {found}; {", ".join(changes[:-1])} or '
+                      f'{changes[-1]}')
+
+
+def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: float,
+               maxiter: int) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+    """Return (G, the metric that certified it): a certified Kalman-Bucy start, refined.
+
+    Up to 8 starts, the stability degree doubled (plus 1 1/s) after each start that is not
+    certified at min_rate (module docstring).
+    """
+    _check_reachable(design, noise, dt, min_rate)
+    system = design.system
+    shift = float(min_rate)
+    nyquist = math.pi / dt
     region = _Region(design, min_rate, dt)
     last = None
     for attempt in range(8):
@@ -273,13 +339,7 @@ def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: 
             break  # a faster shift only asks for larger gains
         peak, slowest = region.spectrum(G0)
         if slowest < -min_rate and peak <= nyquist and region.certified(G0):
-            G = _refine(system, G0, dt, noise, v, region, maxiter)
-            big = float(np.max(np.abs(G), initial=0.0))
-            if big > MAX_GAIN:
-                raise FieldError('ObserverDesign.min_rate', min_rate,
-                                 f'needs gains up to {big:.3g}, beyond the +-{MAX_GAIN:g} a '
-                                 'sampled observer can use: lower observer.min_rate')
-            return G, region.metric
+            return _refined(design, G0, dt, noise, min_rate, region, maxiter), region.metric
         if np.max(np.abs(G0), initial=0.0) > MAX_GAIN:
             break  # a faster shift only asks for larger gains
         if peak > nyquist:
@@ -293,20 +353,7 @@ def _auto_gain(design: ObserverDesign, noise: NoiseInputs, dt: float, min_rate: 
             break  # faster shifts only move the eigenvalues further out
         last = replace(design, gain_matrix=G0, gains=()).rate(candidates=48)
         shift = 2.0 * shift + 1.0
-    if last is not None and 0 < last < min_rate:
-        found = (f'the best certified rate found was {last:.4g} 1/s in the {design.norm} norm '
-                 f'(max_peak {design.max_peak:g})')
-        changes = [f'lower observer.min_rate to {last:.3g} or less']
-    else:
-        found = (f'no gain found contracts at {min_rate:g} 1/s in the {design.norm} norm '
-                 f'(max_peak {design.max_peak:g})')
-        changes = ['lower observer.min_rate']
-    changes.append('raise observer.max_peak')
-    if design.norm != 'lyapunov':
-        changes.append('use certificate_norm: lyapunov')
-    raise FieldError('ObserverDesign.min_rate', min_rate,
-                     f'cannot be certified: {found}; {", ".join(changes[:-1])} or '
-                     f'{changes[-1]}')
+    raise _uncertified(design, min_rate, last)
 
 
 _CACHE: dict = {}

@@ -20,5 +20,5 @@ a process quietly on Ctrl-C while it is still starting. Layer 5: the nodes trans
 messages and parameters, and call the commands' and the core's functions.
 """
 
-__all__ = ['conversions', 'diagnostics', 'observer_node', 'params', 'player_node', 'runner',
-           'simulator_node']
+__all__ = ['channel', 'conversions', 'diagnostics', 'observer_node', 'params', 'player_node',
+           'runner', 'simulator_node']

@@ -14,7 +14,7 @@
 
 """A joint's diagnostic status, from what it saw in one period: pure functions.
 
-:func:`status` turns a joint's state (its :class:`~.observer_node.Channel`: the
+:func:`status` turns a joint's state (its :class:`~.channel.Channel`: the
 configuration, certificate, stream, receive times) and one :class:`Period` (taken by
 ``Channel.take_period``, which starts the next) into a ``DiagnosticStatus``: the values
 (certificate, rates, ages, counts, skips, events, monitor, retune) and the level:
@@ -22,8 +22,8 @@ configuration, certificate, stream, receive times) and one :class:`Period` (take
 * STALE: the trigger topic is silent past ``limits.stale_timeout``, or every JointState
   lacks the joint;
 * ERROR: inputs arrive but no sample was usable;
-* WARN: a monitor finding, gains that do not contract, silent inputs, skipped samples,
-  samples missing by the stamps;
+* WARN: a monitor finding, gains that do not contract, a sample period beyond the gains'
+  max spacing, silent inputs, skipped samples, samples missing by the stamps;
 * OK: the rate, the certified rate and the predicted velocity noise.
 """
 
@@ -35,7 +35,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from .conversions import certificate_values, kv, LEVEL_NAMES, values_of
 from ..estimation.monitor import MonitorState
-from ..estimation.report import inconsistency, optimism
+from ..estimation.report import inconsistency, optimism, spacing
 from ..estimation.stream import JOINT_TOPIC
 
 
@@ -152,6 +152,9 @@ def warnings(ch, p: Period, missing: List[str]) -> List[str]:
         parts.append(found)
     if not ch.cert.contracting:
         parts.append('gains do not contract (allowed by observer.allow_non_contracting)')
+    too_long = spacing(ch.cfg.design, ch.cfg.limits.sample_period)
+    if too_long:
+        parts.append(too_long)
     if missing:
         parts.append(f'silent inputs: {", ".join(missing)}')
     n = skipped(p)

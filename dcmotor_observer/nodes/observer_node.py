@@ -69,11 +69,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from . import diagnostics, params
+from . import params
+from .channel import Channel, channel_status
 from .conversions import SENSOR_QOS, stamp_ns
 from .params import StartupError
 from .runner import main_for, StopFlag
-from ..estimation.report import disturbance_report, noise_report
 from ..estimation.stream import ESTIMATED_SIGNALS, JOINT_TOPIC, NS
 from ..io.cdr import float64_message, float64_value, JointStateReader, JointStateWriter
 from ..params.config import build, Config, manual_gains_of, runs_tuner, tuned_parameters
@@ -105,49 +105,6 @@ def _tune_joints(requests: Dict[str, Dict[str, Any]]) -> Dict[str, tuple]:
     return out
 
 
-class Channel:
-    """One joint of the node: its configuration, certificate, stream and counters."""
-
-    def __init__(self, joint: str, cfg: Config, cert, prefix: str):
-        """Set up the joint's stream; ``prefix``: its own topics' prefix ('' or 'joint/')."""
-        self.joint, self.prefix = joint, prefix
-        self.stream = cfg.stream()
-        self.cfg, self.cert, self.reports = cfg, cert, _report_fields(cfg, cert)
-        self.rx_counts: Dict[str, int] = dict.fromkeys(self.stream.topics, 0)
-        self.last_rx: Dict[str, float] = {}
-        self.published = 0
-        self.missing_reported = 0  # estimator.counts.missing at the last diagnostics
-
-    def configure(self, cfg: Config, cert) -> None:
-        """Apply an accepted configuration from the next sample on, keeping the estimate."""
-        self.cfg, self.cert, self.reports = cfg, cert, _report_fields(cfg, cert)
-        self.stream.reconfigure(**cfg.estimation())
-
-    def topic(self, name: str) -> str:
-        """Return the topic of one of the joint's inputs (joint_states is shared)."""
-        return name if name == JOINT_TOPIC else self.prefix + name
-
-    def take_period(self) -> diagnostics.Period:
-        """Return what the diagnostics period saw, and start a new one."""
-        e = self.stream.estimator
-        mon = e.monitor
-        out = diagnostics.Period(counts=self.stream.take_period(),
-                                 received=dict(self.rx_counts),
-                                 missing=e.counts.missing - self.missing_reported,
-                                 monitor=mon.period)
-        self.missing_reported = e.counts.missing
-        mon.reset_period()
-        for k in self.rx_counts:
-            self.rx_counts[k] = 0
-        return out
-
-
-def _report_fields(cfg: Config, cert) -> dict:
-    out = dict(noise_report(cfg))
-    out.update(disturbance_report(cfg, cert))
-    return out
-
-
 def _check_contraction(joint: str, cfg: Config, cert, multi: bool) -> None:
     where = f'joint {joint}: ' if multi else ''
     if not cert.contracting and not cfg['observer.allow_non_contracting']:
@@ -167,14 +124,7 @@ class ObserverNode(Node):
         self._values = params.values(self, NODE)
         self.multi = len(configs) > 1 or bool(self._values['io.joint_names'])
         self.joints = tuple(configs)
-        self.channels: Dict[str, Channel] = {}
-        for joint, cfg in configs.items():
-            cert = cfg.design.certificate()
-            _check_contraction(joint, cfg, cert, self.multi)
-            if not cert.contracting:
-                self.get_logger().warn(f'{joint}: running with non-contracting gains: '
-                                       f'{cert.reason}')
-            self.channels[joint] = Channel(joint, cfg, cert, f'{joint}/' if self.multi else '')
+        self.channels = self._make_channels(configs)
         first = self.channels[self.joints[0]]
         self.stream, self.estimator = first.stream, first.stream.estimator  # one joint
         self._pending: Optional[tuple] = None
@@ -183,7 +133,34 @@ class ObserverNode(Node):
         self.retune: Optional[Retune] = None      # in progress
         self.last_retune: Optional[Retune] = None  # finished
         self._undo: Optional[Dict[str, Any]] = None  # values a rejection is restoring
+        self._subscribe()
+        self._advertise(first.cfg)
+        self._diag_period = first.cfg['io.diagnostic_period']
+        self.create_timer(self._diag_period, self.publish_diagnostics)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._post_set_parameters)
+        self._write_back({j: c for j, c in configs.items() if runs_tuner(c.values)})
+        for ch in self.channels.values():
+            model = ch.cfg.design.model
+            self.get_logger().info(
+                f'{ch.joint + ": " if self.multi else ""}{model.name} observer '
+                f'({ch.cfg.motor.kind} motor, {model.equation}), {ch.cert.reason}; inputs: '
+                f'{", ".join(ch.topic(t) for t in ch.stream.topics)}')
 
+    def _make_channels(self, configs: Dict[str, Config]) -> Dict[str, Channel]:
+        """Certify each joint's gains (refusing non-contracting ones unless allowed)."""
+        channels: Dict[str, Channel] = {}
+        for joint, cfg in configs.items():
+            cert = cfg.design.certificate()
+            _check_contraction(joint, cfg, cert, self.multi)
+            if not cert.contracting:
+                self.get_logger().warn(f'{joint}: running with non-contracting gains: '
+                                       f'{cert.reason}')
+            channels[joint] = Channel(joint, cfg, cert, f'{joint}/' if self.multi else '')
+        return channels
+
+    def _subscribe(self) -> None:
+        """Subscribe to every joint's inputs (serialized messages, decoded here)."""
         qos = SENSOR_QOS
         # Held inputs are subscribed before the trigger: when both are pending, the
         # executor takes them in this order, so a sample gets the values sent with it.
@@ -205,6 +182,10 @@ class ObserverNode(Node):
             self.create_subscription(JointState, JOINT_TOPIC, self._on_joint_state, qos,
                                      raw=True)
         self._reader = JointStateReader()
+
+    def _advertise(self, first: Config) -> None:
+        """Create the publishers and the reset services."""
+        qos = SENSOR_QOS
         self._node_clock = self.get_clock()
         self._writers: Dict[tuple, JointStateWriter] = {}  # (names, lengths) -> writer
         self._pub_estimate = self.create_publisher(JointState, 'estimate', qos)
@@ -212,7 +193,7 @@ class ObserverNode(Node):
         if not self.multi:
             self._pub_velocity = self.create_publisher(Float64, 'velocity', qos)
             self._pub_scalar = {name: self.create_publisher(Float64, f'estimate/{name}', qos)
-                                for name in self._estimated(first.cfg)}
+                                for name in self._estimated(first)}
             self._count_listeners()
             # the optional topics go out only to subscribers: counted 5 times a second (a
             # count per sample and topic cost 2-3 us each), so a new subscriber's first
@@ -224,17 +205,6 @@ class ObserverNode(Node):
             for joint in self.joints:
                 self.create_service(Trigger, f'~/{joint}/reset',
                                     functools.partial(self._on_reset, joints=(joint,)))
-        self._diag_period = first.cfg['io.diagnostic_period']
-        self.create_timer(self._diag_period, self.publish_diagnostics)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._post_set_parameters)
-        self._write_back({j: c for j, c in configs.items() if runs_tuner(c.values)})
-        for ch in self.channels.values():
-            model = ch.cfg.design.model
-            self.get_logger().info(
-                f'{ch.joint + ": " if self.multi else ""}{model.name} observer '
-                f'({ch.cfg.motor.kind} motor, {model.equation}), {ch.cert.reason}; inputs: '
-                f'{", ".join(ch.topic(t) for t in ch.stream.topics)}')
 
     def _configure(self, joint: str, cfg: Config, cert) -> None:
         """Apply an accepted configuration to a joint from the next sample on."""
@@ -284,7 +254,7 @@ class ObserverNode(Node):
             ch.last_rx[JOINT_TOPIC] = now * 1e-9
             sample = ch.stream.joint_state(ns, names, positions, efforts, now)
             if sample is not None:
-                phys = ch.stream.process_one(sample)
+                phys = ch.stream.update(sample)
                 if phys is not None:
                     out.append((ch, phys))
         if out:
@@ -313,7 +283,7 @@ class ObserverNode(Node):
             value = msg.data
         sample = ch.stream.scalar(name, value, now)
         if sample is not None:
-            phys = ch.stream.process_one(sample)
+            phys = ch.stream.update(sample)
             if phys is not None:
                 self._publish([(ch, phys)], sample['stamp_ns'])
 
@@ -400,54 +370,73 @@ class ObserverNode(Node):
                 p.name in self._undo and p.value == self._undo[p.name].value for p in changes):
             self._pending = ('undo', [p.name for p in changes])
             return SetParametersResult(successful=True)
+        changes = [p for p in changes if not params.unchanged(
+            p, self._values, SCHEMA.get(self._joint_of(p.name)[1]))]
+        if not changes:  # e.g. ros2 param load of the node's own dump: nothing to do
+            return SetParametersResult(successful=True)
         values = dict(self._values)
         changed: Dict[Optional[str], List[str]] = {}
         for p in changes:
             joint, base = self._joint_of(p.name)
             if base not in SCHEMA:
                 continue
-            if not NODE.takes_at_runtime(base) or (self.multi and joint is None and
-                                                   per_joint(base)):
-                why = (f'set it per joint ({", ".join(f"{j}.{base}" for j in self.joints)})'
-                       if self.multi and joint is None and per_joint(base) and
-                       NODE.takes_at_runtime(base) else 'restart the node to change it')
-                return SetParametersResult(successful=False,
-                                           reason=f'rejected: {p.name} is read-only after '
-                                                  f'start ({why})')
+            refused = self._read_only(p.name, joint, base)
+            if refused:
+                return SetParametersResult(successful=False, reason=refused)
             values[p.name] = params.as_python(p, SCHEMA[base])
             changed.setdefault(joint, []).append(base)
         affected = self.joints if None in changed else tuple(changed)
         fills, pending, deferred = {}, {}, {}
         for joint in affected:
-            ch = self.channels[joint]
-            key = f'{joint}.' if self.multi else ''
             names = changed.get(joint, []) + changed.get(None, [])
-            if 'observer.tuning' in names and values[key + 'observer.tuning'] == 'manual' and \
-                    not values[key + 'observer.gains'] and \
-                    not values[key + 'observer.gain_matrix']:
-                fill = {key + k: v for k, v in manual_gains_of(ch.cfg.design).items()}
-                values.update(fill)
-                fills.update(fill)
-            where = f'joint {joint}: ' if self.multi else ''
-            flat = joint_values(values, joint)
+            fills.update(self._keep_gains(joint, names, values))
             try:
-                checked = build(flat, observer=False, strict=False)
-                if runs_tuner(checked.values):
-                    deferred[joint] = flat
-                    continue
-                cfg = build(flat, strict=False)
+                checked = self._check_joint(joint, values)
             except ValueError as e:
+                where = f'joint {joint}: ' if self.multi else ''
                 return SetParametersResult(successful=False, reason=f'rejected: {where}{e}')
-            cert = cfg.design.certificate()
-            if not cert.contracting and not cfg['observer.allow_non_contracting']:
-                return SetParametersResult(
-                    successful=False,
-                    reason=f'rejected: {where}the observer would not contract: {cert.reason}')
-            pending[joint] = (cfg, cert)
+            if checked is None:
+                deferred[joint] = joint_values(values, joint)
+            else:
+                pending[joint] = checked
         previous = {p.name: self.get_parameter(p.name) for p in changes
                     if self.has_parameter(p.name)}
         self._pending = (values, pending, fills, deferred, previous)
         return SetParametersResult(successful=True)
+
+    def _read_only(self, name: str, joint: Optional[str], base: str) -> Optional[str]:
+        """Return why a parameter cannot change now, or None (it can)."""
+        shared_of_many = self.multi and joint is None and per_joint(base)
+        if NODE.takes_at_runtime(base) and not shared_of_many:
+            return None
+        why = (f'set it per joint ({", ".join(f"{j}.{base}" for j in self.joints)})'
+               if shared_of_many and NODE.takes_at_runtime(base) else
+               'restart the node to change it')
+        return f'rejected: {name} is read-only after start ({why})'
+
+    def _keep_gains(self, joint: str, names: List[str], values: Dict[str, Any]) -> dict:
+        """Switched to manual with no gains given: keep the joint's gains in use (filled in)."""
+        key = f'{joint}.' if self.multi else ''
+        if 'observer.tuning' not in names or values[key + 'observer.tuning'] != 'manual' or \
+                values[key + 'observer.gains'] or values[key + 'observer.gain_matrix']:
+            return {}
+        fill = {key + k: v for k, v in manual_gains_of(self.channels[joint].cfg.design).items()}
+        values.update(fill)
+        return fill
+
+    def _check_joint(self, joint: str, values: Dict[str, Any]):
+        """Return a joint's (config, certificate) for new values; None: the tuner must run.
+
+        Raises ValueError naming what is wrong, also gains that would not contract.
+        """
+        flat = joint_values(values, joint)
+        if runs_tuner(build(flat, observer=False, strict=False).values):
+            return None
+        cfg = build(flat, strict=False)
+        cert = cfg.design.certificate()
+        if not cert.contracting and not cfg['observer.allow_non_contracting']:
+            raise ValueError(f'the observer would not contract: {cert.reason}')
+        return cfg, cert
 
     def _post_set_parameters(self, changes) -> None:
         """Apply an accepted change from the next sample on, keeping the estimate."""
@@ -572,14 +561,6 @@ class ObserverNode(Node):
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [self.diagnostic_status(j) for j in self.joints]
         self._pub_diag.publish(arr)
-
-
-def channel_status(ch: Channel, now: float, node_name: str, diag_period: float,
-                   multi: bool, retune: Tuple[str, str] = ('idle', 'none')
-                   ) -> DiagnosticStatus:
-    """Return a joint's status (see :func:`diagnostics.status`); start a new period."""
-    return diagnostics.status(ch, ch.take_period(), now, node_name, diag_period, multi,
-                              retune)
 
 
 main = main_for(ObserverNode)

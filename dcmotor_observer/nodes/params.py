@@ -198,6 +198,22 @@ def as_python(p: Parameter, spec: Optional[ParamSpec] = None) -> Any:
     return v
 
 
+def unchanged(p: Parameter, values: Dict[str, Any], spec: Optional[ParamSpec] = None) -> bool:
+    """Return whether a requested parameter has the value the node already runs with.
+
+    ``ros2 param load`` of a node's own dump sets every parameter, one request each: a
+    value that is already in use needs no check, no rebuild and no retune (and a read-only
+    one is not being changed).
+    """
+    if p.name not in values:
+        return False
+    new, old = as_python(p, spec), values[p.name]
+    if isinstance(new, (list, tuple)) or isinstance(old, (list, tuple)):
+        return isinstance(new, (list, tuple)) and isinstance(old, (list, tuple)) and \
+            list(new) == list(old)
+    return type(new) is type(old) and new == old
+
+
 def unknown_names(node: Node, node_params: NodeParams) -> List[str]:
     """Return a warning per overridden name the schema does not know (with the closest)."""
     joints = node.get_parameter('io.joint_names').value \

@@ -188,6 +188,9 @@ class SimulatorNode(Node):
 
     def _on_set_parameters(self, changes) -> SetParametersResult:
         """Apply motor.* and sensors.current_noise_std at once; refuse the read-only rest."""
+        changes = [p for p in changes if not params.unchanged(p, self._values)]
+        if not changes:  # the values in use (ros2 param load of a dump): nothing to do
+            return SetParametersResult(successful=True)
         values = dict(self._values)
         touched = set()
         for p in changes:

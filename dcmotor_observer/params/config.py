@@ -36,8 +36,9 @@ from . import paramfile
 from .joints import is_multi, joint_values, joints_of
 from .schema import PARAMETER_OF, SCHEMA
 from ..errors import FieldError
-from ..estimation.estimator import Limits
+from ..estimation.limits import Limits
 from ..estimation.monitor import MonitorSettings
+from ..estimation.report import spacing
 from ..estimation.stream import SampleStream
 from ..model.design import ObserverDesign
 from ..model.motors import make_observer_model, make_plant, MotorParameters
@@ -371,6 +372,9 @@ def build(params: Dict[str, Any], observer: bool = True, strict: bool = True) ->
     design = design_from(values, motor, sensors, noise, warnings)
     noise_in = inputs_for(design, sensors, noise)
     dt = values['observer.sample_period']
+    too_long = spacing(design, dt)
+    if too_long:
+        warnings.append(too_long)
     prediction = predict(design.system, design.G, dt, noise_in, design.model.velocity_index)
     alpha = -math.expm1(-dt / values['monitor.window'])
     monitor = monitor_from(values, design, prediction,

@@ -258,6 +258,52 @@ def load(path: str, node_name: Optional[str] = None) -> Dict[str, Any]:
 # ------------------------------------------------------------------------- checking
 
 
+def _check_string(spec: ParamSpec, value: Any, bad) -> str:
+    """Return a string parameter's value: a string, one of the choices if there are any."""
+    if not isinstance(value, str):
+        raise bad('must be a string')
+    if spec.choices and value not in spec.choices:
+        raise bad(f'must be one of {", ".join(spec.choices)}')
+    return value
+
+
+def _check_integer(value: Any, bad) -> None:
+    """Refuse what is not an integer (a bool is not one) or does not fit 64 bits."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise bad('must be an integer')
+    if not -2 ** 63 <= value < 2 ** 63:
+        raise bad('does not fit a 64-bit integer')
+
+
+def _check_double(spec: ParamSpec, value: Any, bad) -> None:
+    """Refuse what ROS would not load as a double (a bool, an integer), or a non-finite one."""
+    if isinstance(value, bool) or not isinstance(value, float):
+        if isinstance(value, bool):  # YAML's true/yes/on and false/no/off
+            raise bad('is a boolean (YAML reads true, yes, on as one); ROS 2 declares '
+                      f'{spec.name} as a double: write a number such as 1.0')
+        if isinstance(value, int):
+            raise bad(f'is an integer; ROS 2 declares {spec.name} as a double: write '
+                      f'{float(value)!r}')
+        raise bad('must be a floating-point number')
+    if not math.isfinite(value):
+        raise bad('must be finite')
+
+
+def _check_double_list(spec: ParamSpec, value: Any, bad) -> list:
+    """Return a double array's value as a list: finite doubles only (no integer among them)."""
+    if not isinstance(value, (list, tuple)):
+        raise bad('must be a list of floating-point numbers')
+    for v in value:
+        if isinstance(v, bool) or not isinstance(v, float):
+            if isinstance(v, int):
+                raise bad(f'has an integer {v}; ROS 2 declares {spec.name} as a double '
+                          f'array: write {float(v)!r}')
+            raise bad('must be a list of floating-point numbers')
+        if not math.isfinite(v):
+            raise bad('must hold finite numbers only')
+    return list(value)
+
+
 def check_value(spec: ParamSpec, value: Any) -> Any:
     """Return value if it fits spec, else raise ValueError naming field, value and rule."""
     def bad(rule):
@@ -267,44 +313,18 @@ def check_value(spec: ParamSpec, value: Any) -> Any:
             raise bad('must be true or false')
         return value
     if spec.type is str:
-        if not isinstance(value, str):
-            raise bad('must be a string')
-        if spec.choices and value not in spec.choices:
-            raise bad(f'must be one of {", ".join(spec.choices)}')
-        return value
-    if spec.type is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise bad('must be an integer')
-        if not -2 ** 63 <= value < 2 ** 63:
-            raise bad('does not fit a 64-bit integer')
-    elif spec.type is float:
-        if isinstance(value, bool) or not isinstance(value, float):
-            if isinstance(value, bool):  # YAML's true/yes/on and false/no/off
-                raise bad('is a boolean (YAML reads true, yes, on as one); ROS 2 declares '
-                          f'{spec.name} as a double: write a number such as 1.0')
-            if isinstance(value, int):
-                raise bad(f'is an integer; ROS 2 declares {spec.name} as a double: write '
-                          f'{float(value)!r}')
-            raise bad('must be a floating-point number')
-        if not math.isfinite(value):
-            raise bad('must be finite')
-    elif spec.type is StringList:
+        return _check_string(spec, value, bad)
+    if spec.type is StringList:
         if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
             raise bad('must be a list of strings')
         check_joint_names(list(value), spec.name)
         return StringList(value)
-    elif spec.type is list:
-        if not isinstance(value, (list, tuple)):
-            raise bad('must be a list of floating-point numbers')
-        for v in value:
-            if isinstance(v, bool) or not isinstance(v, float):
-                if isinstance(v, int):
-                    raise bad(f'has an integer {v}; ROS 2 declares {spec.name} as a double '
-                              f'array: write {float(v)!r}')
-                raise bad('must be a list of floating-point numbers')
-            if not math.isfinite(v):
-                raise bad('must hold finite numbers only')
-        return list(value)
+    if spec.type is list:
+        return _check_double_list(spec, value, bad)
+    if spec.type is int:
+        _check_integer(value, bad)
+    elif spec.type is float:
+        _check_double(spec, value, bad)
     lo_ok = value > spec.low if spec.low_open else value >= spec.low
     if not (lo_ok and value <= spec.high):
         raise bad(f'must be {spec.rule()}')

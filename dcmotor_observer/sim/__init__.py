@@ -15,8 +15,10 @@
 
 """Simulation of a motor, its drive and its sensors.
 
-:mod:`.simulation` and the input profiles (:mod:`.profiles`). Layer 2: imports the
+:mod:`.plant` (the true motor with its drive, disturbance and sensors, advanced in
+time), :mod:`.simulation` (a scenario's run, with the observer on top; it re-exports
+:mod:`.plant`'s names) and the input profiles (:mod:`.profiles`). Layer 2: imports the
 model and the estimation.
 """
 
-__all__ = ['profiles', 'simulation']
+__all__ = ['plant', 'profiles', 'simulation']

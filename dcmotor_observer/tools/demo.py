@@ -137,21 +137,21 @@ def joints_file(config: str, joints: int, out: str) -> str:
     return path
 
 
-def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
-             executor: str = 'events', joints: int = 0) -> dict:
-    """Run the demo; return the summary it prints.
-
-    executor: 'events' or 'single', for both nodes and the demo's own listener;
-    joints > 0: that many joints from the single-joint ``config`` (:func:`joints_file`).
-    """
-    for name in ('demo.csv', 'demo.png'):  # a failed run must not leave an old result
+def _remove_results(out: str) -> None:
+    """Remove demo.csv and demo.png of an earlier run (a failed run must not leave them)."""
+    for name in ('demo.csv', 'demo.png'):
         path = os.path.join(out, name)
         if os.path.exists(path):
             os.remove(path)
-    if joints:
-        config = joints_file(config, joints, out)
-    configs = load_joints(config, 'observer')
-    cfg = next(iter(configs.values()))
+
+
+def _run_nodes(config: str, duration: float, speed: float, executor: str) -> Monitor:
+    """Run the observer and simulator nodes until the simulation ends; return the listener.
+
+    The observer first, so that it is listening when the first sample comes; done when the
+    truth has been silent for 1 s (or the simulated time at ``speed`` plus 60 s has
+    passed). A node that exits is a RuntimeError. The nodes are stopped as Ctrl-C does.
+    """
     # before rclpy.init, so that this process and the nodes it starts inherit it
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rclpy.init()
@@ -160,7 +160,6 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
     ex = make_executor(executor)
     ex.add_node(mon)
     procs = [subprocess.Popen(_node_cmd('observer', config, [], executor), env=env)]
-    # the observer first, so that it is listening when the first sample comes
     deadline = time.monotonic() + 60.0
     while time.monotonic() < deadline and mon.count_publishers('estimate') == 0:
         ex.spin_once(timeout_sec=0.05)
@@ -169,7 +168,7 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
                                              'simulator.wait_for_truth_subscriber:=true'],
                                             executor), env=env))
     try:
-        end = time.monotonic() + duration / cfg['simulator.speed'] + 60.0
+        end = time.monotonic() + duration / speed + 60.0
         while time.monotonic() < end:
             ex.spin_once(timeout_sec=0.01)
             if mon.last_truth is not None and time.monotonic() - mon.last_truth > 1.0:
@@ -182,19 +181,22 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
         ex.remove_node(mon)
         mon.destroy_node()
         rclpy.try_shutdown()
-    rows, tables = [], {}
-    for joint, jcfg in configs.items():
-        truth, est = mon.truth.get(joint, {}), mon.estimate.get(joint, {})
-        keys = sorted(set(truth) & set(est))
-        if not keys:
-            raise RuntimeError(f'no estimate of {joint} matched the truth: did the nodes '
-                               f'start? ({len(truth)} truth, {len(est)} estimates)')
-        t = (np.array(keys) - keys[0]) * 1e-9
-        w = np.array([truth[k] for k in keys])
-        w_hat = np.array([est[k] for k in keys])
-        tables[joint] = (t, w, w_hat)
-        rows.append(_joint_summary(joint, jcfg, t, w, w_hat, len(truth), settle,
-                                   mon.diagnostics.get(joint)))
+    return mon
+
+
+def _matched(mon: Monitor, joint: str):
+    """Return (t [s] from the first, omega, omega_hat) of the stamps with truth and estimate."""
+    truth, est = mon.truth.get(joint, {}), mon.estimate.get(joint, {})
+    keys = sorted(set(truth) & set(est))
+    if not keys:
+        raise RuntimeError(f'no estimate of {joint} matched the truth: did the nodes '
+                           f'start? ({len(truth)} truth, {len(est)} estimates)')
+    t = (np.array(keys) - keys[0]) * 1e-9
+    return t, np.array([truth[k] for k in keys]), np.array([est[k] for k in keys])
+
+
+def _write_csv(out: str, tables: dict) -> str:
+    """Write demo.csv (joint, t, omega, omega_hat, error; every joint); return its path."""
     os.makedirs(out, exist_ok=True)
     csv = os.path.join(out, 'demo.csv')
     with open(csv, 'w', encoding='utf-8') as f:
@@ -202,13 +204,11 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
         for joint, (t, w, w_hat) in tables.items():
             for row in zip(t, w, w_hat, w_hat - w):
                 f.write(joint + ',' + ','.join(f'{x:.10g}' for x in row) + '\n')
-    from ..commands.plots import overview
-    first = next(iter(tables))
-    t, w, w_hat = tables[first]
-    png = overview(os.path.join(out, 'demo.png'), {'t': t, 'omega': w, 'omega_hat': w_hat},
-                   f'{cfg.motor.kind} motor, live nodes' + (f', {first}' if joints else ''))
-    if len(rows) == 1:
-        return {'config': config, **rows[0], 'plot': png, 'csv': csv}
+    return csv
+
+
+def _joints_lines(config: str, rows: list, settle: float) -> dict:
+    """Return the summary of several joints: one line per joint."""
     out_rows = {'config': config}
     for r in rows:
         j = r.pop('joint')
@@ -216,6 +216,36 @@ def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
                        f'after {settle:g} s {r[f"velocity_rmse_after_{settle:g}s [rad/s]"]:.3g} '
                        f'rad/s (predicted noise {r["predicted_velocity_noise_std [rad/s]"]:.3g}), '
                        f'certified rate {r["certified_rate [1/s]"]:.3g} 1/s; {r["diagnostics"]}')
+    return out_rows
+
+
+def run_demo(config: str, duration: float, out: str, settle: float = 0.5,
+             executor: str = 'events', joints: int = 0) -> dict:
+    """Run the demo; return the summary it prints.
+
+    executor: 'events' or 'single', for both nodes and the demo's own listener;
+    joints > 0: that many joints from the single-joint ``config`` (:func:`joints_file`).
+    """
+    _remove_results(out)
+    if joints:
+        config = joints_file(config, joints, out)
+    configs = load_joints(config, 'observer')
+    cfg = next(iter(configs.values()))
+    mon = _run_nodes(config, duration, cfg['simulator.speed'], executor)
+    rows, tables = [], {}
+    for joint, jcfg in configs.items():
+        t, w, w_hat = tables[joint] = _matched(mon, joint)
+        rows.append(_joint_summary(joint, jcfg, t, w, w_hat, len(mon.truth.get(joint, {})),
+                                   settle, mon.diagnostics.get(joint)))
+    csv = _write_csv(out, tables)
+    from ..commands.plots import overview
+    first = next(iter(tables))
+    t, w, w_hat = tables[first]
+    png = overview(os.path.join(out, 'demo.png'), {'t': t, 'omega': w, 'omega_hat': w_hat},
+                   f'{cfg.motor.kind} motor, live nodes' + (f', {first}' if joints else ''))
+    if len(rows) == 1:
+        return {'config': config, **rows[0], 'plot': png, 'csv': csv}
+    out_rows = _joints_lines(config, rows, settle)
     out_rows.update({'plot': png + f' ({first})', 'csv': csv})
     return out_rows
 
