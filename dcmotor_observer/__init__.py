@@ -37,11 +37,17 @@ and :mod:`~dcmotor_observer.entry`, where every process starts. The version is
 package.xml's.
 """
 
-try:
-    from importlib.metadata import version as _version
-    __version__ = _version('dcmotor_observer')
-except Exception:  # not installed (a source checkout on sys.path)
-    __version__ = 'unknown'
+
+def __getattr__(name: str):
+    """Return ``__version__`` when first asked (a metadata lookup: not at every start)."""
+    if name != '__version__':
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    try:
+        from importlib.metadata import version
+        return version('dcmotor_observer')
+    except Exception:  # not installed (a source checkout on sys.path)
+        return 'unknown'
+
 
 __all__ = ['__version__', 'commands', 'errors', 'estimation', 'identify', 'io', 'model',
            'nodes', 'params', 'paths', 'sim', 'tools']

@@ -22,14 +22,27 @@ from launch_ros.actions import Node
 from dcmotor_observer.paths import config_file
 
 
+def _stop_if_failed(event, context):
+    # a node that ends with a non-zero status stops the whole launch, and ros2 launch
+    # exits 1. Without this, launch logs "process has died", keeps the other nodes
+    # running and exits 0. Launch exits non-zero only for an exception, whose message it
+    # logs without the traceback; the node's own [FATAL] line above says why it stopped.
+    if event.returncode != 0:
+        when = ' while the launch was stopping' if context.is_shutdown else ''
+        raise RuntimeError(f'{event.process_name} exited with status {event.returncode}'
+                           f'{when}: the launch stops')
+
+
 def _nodes(context):
     # a shipped config by name or a path; anything else stops the launch with the reason
     config = config_file(LaunchConfiguration('config').perform(context))
     executor = ['--executor', LaunchConfiguration('executor')]
     return [Node(package='dcmotor_observer', executable='observer', name='observer',
-                 parameters=[config], arguments=executor, output='screen'),
+                 parameters=[config], arguments=executor, output='screen',
+                 on_exit=_stop_if_failed),
             Node(package='dcmotor_observer', executable='simulator', name='simulator',
-                 parameters=[config], arguments=executor, output='screen')]
+                 parameters=[config], arguments=executor, output='screen',
+                 on_exit=_stop_if_failed)]
 
 
 def generate_launch_description():

@@ -33,6 +33,17 @@ from launch_ros.actions import Node
 from dcmotor_observer.paths import config_file
 
 
+def _stop_if_failed(event, context):
+    # a node that ends with a non-zero status makes ros2 launch exit 1 (also with this
+    # file included in a larger launch: the whole launch stops). Without this, launch
+    # logs "process has died" and exits 0. Launch exits non-zero only for an exception,
+    # whose message it logs without the traceback; the node's [FATAL] line says why.
+    if event.returncode != 0:
+        when = ' while the launch was stopping' if context.is_shutdown else ''
+        raise RuntimeError(f'{event.process_name} exited with status {event.returncode}'
+                           f'{when}: the launch stops')
+
+
 def _observer(context):
     # a shipped config by name (diff_drive.yaml) or a path; anything else stops the launch
     # with the reason, instead of launch_ros's warning and a node on default parameters
@@ -40,7 +51,8 @@ def _observer(context):
     return [Node(package='dcmotor_observer', executable='observer', name='observer',
                  namespace=LaunchConfiguration('namespace'), parameters=[config],
                  remappings=[('joint_states', LaunchConfiguration('joint_states'))],
-                 arguments=['--executor', LaunchConfiguration('executor')], output='screen')]
+                 arguments=['--executor', LaunchConfiguration('executor')], output='screen',
+                 on_exit=_stop_if_failed)]
 
 
 def generate_launch_description():

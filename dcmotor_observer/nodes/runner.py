@@ -26,10 +26,12 @@ the node, spin, destroy, shut down. What it adds is a clean stop at any moment:
   traceback, however many signals arrive and however busy the machine is.
 * The EventsExecutor of the Jazzy wheels' rclpy (7.1.x) runs no callback in ``spin()``
   (it loops at full CPU), so every executor is driven by ``spin_once`` with a timeout.
+* The stop is bounded: see :func:`teardown`.
 * A node that cannot start (bad parameters) exits 1 with the reason logged.
 """
 
 import argparse
+import faulthandler
 import gc
 import signal
 import sys
@@ -43,6 +45,7 @@ from rclpy.signals import SignalHandlerOptions
 from .params import StartupError
 
 SPIN_TIMEOUT = 0.1  # [s]: how soon the loop sees a stop request when nothing arrives
+TEARDOWN_TIMEOUT = 4.0  # [s]: the longest a stop may take before the process is ended
 
 
 class StopFlag:
@@ -78,6 +81,31 @@ def spin(executor, stop: StopFlag) -> None:
         executor.spin_once(timeout_sec=SPIN_TIMEOUT)
 
 
+def teardown(executor, node) -> None:
+    """Shut the executor down, destroy the node, shut rclpy down: in this order, bounded.
+
+    An executor holds the entities of its nodes until it is shut down: the EventsExecutor
+    kept them past ``destroy_node``, so the node's DDS participant was only deleted when
+    ``run()`` returned and the executor was collected, after the context's shutdown and
+    with the signals already ignored. Deleting a participant can hang in the Fast DDS of
+    the Jazzy wheels (2.14) while it handles another participant's departure (both nodes
+    of a launch stop on the same Ctrl-C): twice in 202 demo launches stopped here, the
+    main thread spinning in ``DomainParticipant::set_listener`` with the GIL held, so
+    that no Python code ran again and launch had to SIGKILL the node 15 s later.
+    faulthandler's watchdog is a C thread: after TEARDOWN_TIMEOUT it writes the stack of
+    every thread to stderr (where it hung) and ends the process with status 1.
+    """
+    faulthandler.dump_traceback_later(TEARDOWN_TIMEOUT, exit=True)
+    try:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+
+
 def _install(stop: StopFlag) -> None:
     def handler(signum, frame):
         stop.set(signal.Signals(signum).name)
@@ -99,7 +127,7 @@ def run(node_factory: Callable, argv: Optional[list] = None) -> int:
     opts, _ = p.parse_known_args(args)
     stop = StopFlag()
     _install(stop)
-    node = None
+    node = executor = None
     status = 0
     try:
         rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
@@ -110,7 +138,6 @@ def run(node_factory: Callable, argv: Optional[list] = None) -> int:
         executor = make_executor(opts.executor)
         executor.add_node(node)
         spin(executor, stop)
-        executor.remove_node(node)
     except StartupError as e:
         rclpy.logging.get_logger('dcmotor_observer').fatal(str(e))
         status = 1
@@ -118,9 +145,7 @@ def run(node_factory: Callable, argv: Optional[list] = None) -> int:
         pass
     finally:
         # nothing below may be interrupted: the signal handlers only set the flag
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        teardown(executor, node)
         # and from here on a signal is ignored: at exit Python puts its own handlers back
         # to the default, under which a late Ctrl-C would kill the process (status -2)
         signal.signal(signal.SIGINT, signal.SIG_IGN)
