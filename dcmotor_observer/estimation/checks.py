@@ -180,11 +180,11 @@ class OutlierGate:
             if len(h) >= GATE_MIN:
                 med = self._median(h)
                 dev = abs(v - med)
-                spread = MAD_SCALE * self._median([abs(x - med) for x in h]) \
-                    if dev > self.threshold * self.sigma else 0.0
-                if self.outlier(dev, spread, len(h)):
-                    sample[name] = med
-                    hits += 1
+                if dev > self.threshold * self.sigma:  # else never one (see outlier)
+                    spread = MAD_SCALE * self._median([abs(x - med) for x in h])
+                    if self.outlier(dev, spread, len(h)):
+                        sample[name] = med
+                        hits += 1
             h.append(v)
         return hits
 
