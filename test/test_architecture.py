@@ -27,8 +27,6 @@ import re
 import subprocess
 import sys
 
-import pytest
-
 from conftest import ROOT
 
 PKG = 'dcmotor_observer'
@@ -42,12 +40,11 @@ UPWARD = {
     (f'{PKG}.errors', f'{PKG}.params.schema'),
 }
 # The size rules, with today's exceptions: each may shrink, none may grow, no new one.
+# (Cyclomatic complexity <= 15: flake8's max-complexity in setup.cfg, test_lint.)
 MAX_MODULE_LINES = 600
 MAX_FUNCTION_LINES = 60
-MAX_COMPLEXITY = 15
 MODULES_OVER: dict = {}
 FUNCTIONS_OVER: dict = {}
-COMPLEX: dict = {}
 
 
 def _modules():
@@ -215,8 +212,23 @@ def _calls(f):
     return out
 
 
+def _reach(calls):
+    """Return, per function of a scope, what it calls directly or through the scope's own."""
+    out = {}
+    for name in calls:
+        seen, todo = set(), [name]
+        while todo:
+            for c in calls[todo.pop()]:
+                if c not in seen:
+                    seen.add(c)
+                    if isinstance(c, tuple) and c[1] in calls:
+                        todo.append(c[1])
+        out[name] = seen - {('own', name)}
+    return out
+
+
 def _twins(tree):
-    """Yield (scope, stem, {name: called names}) of every group of twin names."""
+    """Yield (scope, stem, {name: what it reaches}) of every group of twin names."""
     scopes = [tree] + [n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)]
     for scope in scopes:
         funcs = [f for f in scope.body if isinstance(f, (ast.FunctionDef, ast.AsyncFunctionDef))]
@@ -225,11 +237,12 @@ def _twins(tree):
             m = _TWIN.match(f.name)
             stems[f.name] = m.group('stem') if m else f.name.lstrip('_')
         singular = set(stems.values())
+        reach = _reach({f.name: _calls(f) for f in funcs})
         groups = {}
         for f in funcs:
             stem = stems[f.name]
             stem = stem[:-1] if stem.endswith('s') and stem[:-1] in singular else stem
-            groups.setdefault(stem, {})[f.name] = _calls(f)
+            groups.setdefault(stem, {})[f.name] = reach[f.name]
         for stem, members in groups.items():
             if len(members) > 1:
                 yield getattr(scope, 'name', ''), stem, members
@@ -277,6 +290,11 @@ def test_the_twin_rule_names_a_second_implementation():
                      ' def check_one(self, x):\n  return x > 1\n')
     (_, _, members), = _twins(once)
     assert _leaves(members) == ['check_one']
+    through = ast.parse('class A:\n def check(self, x):\n  return self._all([x])[0]\n'
+                        ' def _all(self, xs):\n  return self.checks(xs)\n'
+                        ' def checks(self, xs):\n  return [x > 1 for x in xs]\n')
+    (_, _, members), = _twins(through)
+    assert _leaves(members) == ['checks']  # check drives checks through _all
     dispatch = ast.parse('def f(x):\n return f_fast(x) if x else f_slow(x)\n'
                          'def f_fast(x):\n return 1\ndef f_slow(x):\n return 1\n')
     (_, _, members), = _twins(dispatch)
@@ -307,23 +325,3 @@ def test_modules_and_functions_stay_within_their_size():
     # an exception that is no longer needed is removed from its list
     assert set(MODULES_OVER) == over_modules, set(MODULES_OVER) ^ over_modules
     assert set(FUNCTIONS_OVER) == seen_functions, set(FUNCTIONS_OVER) ^ seen_functions
-
-
-def test_cyclomatic_complexity_stays_at_most_15():
-    """flake8's mccabe count: at most 15, but today's listed functions (no growth)."""
-    pytest.importorskip('mccabe')
-    import mccabe
-    wrong, over = [], set()
-    for rel, _, path in _modules():
-        rel = rel.replace(os.sep, '/')
-        visitor = mccabe.PathGraphingAstVisitor()
-        visitor.preorder(ast.parse(open(path).read()), visitor)
-        for graph in visitor.graphs.values():
-            cc = graph.complexity()
-            key = f'{rel}:{graph.entity}'
-            if cc > MAX_COMPLEXITY:
-                over.add(key)
-                if cc > COMPLEX.get(key, MAX_COMPLEXITY):
-                    wrong.append(f'{key}: complexity {cc} > {COMPLEX.get(key, 15)}')
-    assert not wrong, '\n'.join(wrong)
-    assert over == set(COMPLEX), over ^ set(COMPLEX)

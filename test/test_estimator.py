@@ -22,9 +22,11 @@ import numpy as np
 import pytest
 
 from conftest import config_path
-from dcmotor_observer.estimation.estimator import Estimator, Limits, missing_samples
+from dcmotor_observer.estimation.estimator import Estimator
+from dcmotor_observer.estimation.limits import Limits
 from dcmotor_observer.estimation.monitor import MonitorSettings
 from dcmotor_observer.estimation.stream import SampleAssembler
+from dcmotor_observer.estimation.timing import missing_samples
 from dcmotor_observer.model.design import ObserverDesign
 from dcmotor_observer.model.motors import make_observer_model, MotorParameters
 from dcmotor_observer.params.config import load_config

@@ -62,10 +62,10 @@ from typing import Dict, Optional, Tuple
 import numpy as np
 
 from .bagsamples import BagSamples, BLOCK, ColumnSamples, config_for, TimeShares
-from ..estimation.estimator import wraps
 from ..estimation.report import data_causes, disturbance_report, inconsistency, losses, \
     noise_report, optimism
 from ..estimation.stream import ESTIMATED_SIGNALS, JOINT_TOPIC
+from ..estimation.timing import wraps
 from ..io.bag import BagReader, BagWriter, FLOAT64, JOINT_STATE
 from ..io.csvtext import csv_rows
 

@@ -107,9 +107,24 @@ class Rules:
         try:
             if self.passes(sample):
                 return None
-        except KeyError:  # a missing signal: the rules name it
+        except KeyError:  # a missing signal: screen names it
             pass
-        return self.reasons({k: np.array([v], dtype=float) for k, v in sample.items()}, 1)[0]
+        return self.screen({k: np.array([v], dtype=float) for k, v in sample.items()},
+                           1)[1][0][1]
+
+    def screen(self, sig: Mapping[str, np.ndarray], N: int
+               ) -> Tuple[np.ndarray, List[Tuple[int, str]]]:
+        """Return which of N samples (arrays) pass, and (index, reason) of the others."""
+        try:
+            with np.errstate(invalid='ignore'):
+                valid = np.broadcast_to(self.passes(sig), (N,)).copy()
+        except KeyError:  # a needed signal is absent: every sample fails (named below)
+            valid = np.zeros(N, dtype=bool)
+        bad = np.flatnonzero(~valid)
+        if not len(bad):
+            return valid, []
+        found = self.reasons({k: v[bad] for k, v in sig.items()}, len(bad))
+        return valid, list(zip(bad.tolist(), found))
 
     def reasons(self, sig: Mapping[str, np.ndarray], N: int) -> List[Optional[str]]:
         """Return, per sample of the arrays, the first rule it fails (None: it passes)."""

@@ -51,13 +51,12 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from .checks import OutlierGate, Rules
-from .limits import CLOCKS, Limits
+from .limits import Limits
 from .monitor import MonitorSettings, ResidualMonitor
-from .timing import Clock, missing_before, missing_samples, plan, policy, wraps
+from .timing import Clock, missing_before, plan, policy
 from ..model.design import ObserverDesign
 
-__all__ = ['CLOCKS', 'Counts', 'EstimateBatch', 'Estimator', 'Limits', 'MONITOR_QUEUE',
-           'missing_samples', 'wraps']
+__all__ = ['Counts', 'EstimateBatch', 'Estimator', 'MONITOR_QUEUE']
 
 MONITOR_QUEUE = 256  # accepted samples the monitor takes at once (Estimator.monitor)
 
@@ -279,7 +278,7 @@ class Estimator:
         """Run :meth:`update`'s decisions over N samples: sig['t'] [s] and the arrays."""
         sig = {k: np.array(np.atleast_1d(v), dtype=float) for k, v in sig.items()}
         t = sig['t']
-        valid, skipped = self._screen(sig, len(t))
+        valid, skipped = self.rules.screen(sig, len(t))
         events: List[Tuple[int, str]] = []
         pieces: List[Tuple[np.ndarray, Dict[str, np.ndarray], np.ndarray]] = []
         start, t_last = 0, self._last_stamp()
@@ -302,19 +301,6 @@ class Estimator:
         self.counts.accepted += len(index)
         return EstimateBatch(t=t[index], states=states, physical=physical, index=index,
                              skipped=sorted(skipped), events=events)
-
-    def _screen(self, sig: Dict[str, np.ndarray], N: int):
-        """Return which samples pass the checks, and (index, reason) of the others."""
-        try:
-            with np.errstate(invalid='ignore'):
-                valid = np.broadcast_to(self.rules.passes(sig), (N,)).copy()
-        except KeyError:  # a needed signal is absent: every sample fails (named below)
-            valid = np.zeros(N, dtype=bool)
-        bad = np.flatnonzero(~valid)
-        if not len(bad):
-            return valid, []
-        reasons = self.rules.reasons({k: v[bad] for k, v in sig.items()}, len(bad))
-        return valid, list(zip(bad.tolist(), reasons))
 
     def _process_runs(self, sig, runs, pieces: list, skipped: list, events: list
                       ) -> Optional[int]:

@@ -28,7 +28,7 @@
 
 from collections import Counter
 import math
-from typing import Dict, List, Mapping, Optional, Sequence
+from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 from .monitor import BIAS_Z, MonitorSettings, MonitorState
 from ..model.contraction import Certificate
@@ -64,7 +64,7 @@ def data_causes(wrapped: int, backwards: int, accepted: int,
     """Return what the data did that makes residuals large without a wrong model.
 
     ``wrapped``: position jumps of an angle reported modulo a turn
-    (:func:`~dcmotor_observer.estimation.estimator.wraps`); ``backwards``: samples skipped
+    (:func:`~dcmotor_observer.estimation.timing.wraps`); ``backwards``: samples skipped
     for a stamp behind the one before, counted when more than ``share`` of the samples.
     """
     causes = []
@@ -203,6 +203,12 @@ def inconsistency(state: MonitorState, settings: MonitorSettings, estimate_load:
 HOLD_SHARE = 4  # a sample period up to tau / HOLD_SHARE keeps the hold's bend small
 
 
+def hold_limit(design: ObserverDesign) -> Tuple[float, float, str]:
+    """Return (the longest sample period the hold reaches [s], tau [s], tau's name)."""
+    tau, name = design.time_constant
+    return tau / HOLD_SHARE, tau, name
+
+
 def spacing(design: ObserverDesign, sample_period: float) -> Optional[str]:
     """Return a warning when sample_period [s] exceeds the hold's reach, else None.
 
@@ -214,8 +220,7 @@ def spacing(design: ObserverDesign, sample_period: float) -> Optional[str]:
     tau / 4 = 32 ms), the velocity error against the one at 1 ms: 1.1 x at 20 ms, 1.5 x at
     30 ms, 2.4 x at 50 ms, 9 x at 0.1 s, 32 x at 0.2 s (test_spacing).
     """
-    tau, name = design.time_constant
-    limit = tau / HOLD_SHARE
+    limit, tau, name = hold_limit(design)
     if not sample_period > limit:
         return None
     return (f'observer.sample_period: {sample_period:g} s is longer than {limit:.3g} s, a '
@@ -228,8 +233,7 @@ def spacing(design: ObserverDesign, sample_period: float) -> Optional[str]:
 
 def sampled_data(design: ObserverDesign, sample_period: float) -> str:
     """Return what the certificate means for samples ``sample_period`` [s] apart (tune)."""
-    tau, name = design.time_constant
-    limit = tau / HOLD_SHARE
+    limit, tau, name = hold_limit(design)
     where = 'within it' if not sample_period > limit else 'beyond it: see the warning'
     return ("each step is the exact exp((A - GC) dt), so the error's own decay is certified "
             'at any spacing; between samples the inputs are taken as straight lines, which '

@@ -38,7 +38,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from .estimator import Estimator, Limits
+from .estimator import Estimator
+from .limits import Limits
 from .monitor import MonitorSettings
 from ..model.design import ObserverDesign
 

@@ -33,7 +33,8 @@ from scipy.signal import butter, filtfilt
 
 from .result import Identification, IdentificationError
 from .stats import robust_std
-from ..estimation.estimator import Clock, Limits, wraps
+from ..estimation.limits import Limits
+from ..estimation.timing import Clock, wraps
 
 MIN_SECONDS = 2.0
 MIN_SAMPLES = 1000

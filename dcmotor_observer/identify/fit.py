@@ -61,7 +61,8 @@ from .mechanics import mechanics
 from .noise import observer_noise
 from .predictor import filter_riccati
 from .result import Estimate, Identification, IdentificationError
-from ..estimation.estimator import Clock, Limits
+from ..estimation.limits import Limits
+from ..estimation.timing import Clock
 from ..model.motors import MotorParameters
 
 __all__ = ['Estimate', 'Identification', 'IdentificationError', 'MAX_FIT_SECONDS',

@@ -215,7 +215,7 @@ SPECS = [
     _nonneg('model_noise.torque_noise', 0.0, 'N*m*sqrt(s)', 'a broadband unmodelled torque '
             '(what real drives show beyond friction and load) as white noise of this '
             'intensity'),
-    # limits on samples (see estimator.Limits)
+    # limits on samples (see estimation.limits.Limits)
     _pos('limits.max_abs_position', 1.0e6, 'rad', 'larger positions are skipped'),
     _pos('limits.max_abs_current', 1.0e4, 'A', 'larger currents are skipped'),
     _pos('limits.max_abs_voltage', 1.0e4, 'V', 'larger voltages are skipped'),

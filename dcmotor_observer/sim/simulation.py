@@ -30,7 +30,8 @@ import numpy as np
 
 from .plant import Disturbance, Drive, DRIVES, ModelNoise, PlantSimulator, SensorModel
 from .profiles import Profile
-from ..estimation.estimator import EstimateBatch, Estimator, Limits
+from ..estimation.estimator import EstimateBatch, Estimator
+from ..estimation.limits import Limits
 from ..model.design import ObserverDesign
 from ..model.physical import Plant
 
